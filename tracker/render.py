@@ -1,0 +1,195 @@
+"""Offscreen rendering of the hand model with pyrender: depth (mm), part labels, point cloud.
+
+The paper's model "generates a depth image F_D^m, 3D point cloud F_V^m and hand part label image
+F_L^m" for a pose (section 4); this module does that. One :class:`Renderer` holds one OpenGL
+context and one scene whose nodes are the rigid skin pieces, so a new pose only moves nodes.
+
+Platform: EGL (Mesa llvmpipe on machines without a GPU), else OSMesa when libEGL is absent.
+"""
+
+from __future__ import annotations
+
+import ctypes.util
+import os
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import Intrinsics, depth_to_points
+from .model import HandModel, LABELS, Pose
+
+if "PYOPENGL_PLATFORM" not in os.environ:
+    # Must be decided before OpenGL is first imported; OSMesa only when EGL is missing.
+    no_egl = ctypes.util.find_library("EGL") is None
+    os.environ["PYOPENGL_PLATFORM"] = "osmesa" if no_egl and ctypes.util.find_library("OSMesa") else "egl"
+if "OpenGL" not in sys.modules:
+    import OpenGL
+
+    # PyOpenGL checks glGetError after every call by default; that Python overhead is most of
+    # a frame here (about 20 draws a frame). pyrender still raises on failed contexts.
+    OpenGL.ERROR_CHECKING = False
+    if os.environ["PYOPENGL_PLATFORM"] == "egl":
+        import OpenGL.raw.EGL._errors as _egl_errors
+
+        # PyOpenGL 3.1.0 (pinned by pyrender) forgets to define this when checking is off.
+        if not hasattr(_egl_errors, "_error_checker"):
+            _egl_errors._error_checker = None
+if not hasattr(np, "infty"):  # pyrender still uses np.infty, removed in numpy 2
+    np.infty = np.inf
+
+import pyrender  # noqa: E402
+import pyrender.renderer as _pr_renderer  # noqa: E402
+from OpenGL import GL as _GL  # noqa: E402
+
+
+def _single_sample_storage(target, samples, internalformat, width, height):
+    # pyrender always renders into a 4x multisample buffer; resolving it blends the flat label
+    # colours of neighbouring parts into colours of other labels. One sample keeps every
+    # label exact (and is faster on a software rasterizer).
+    _GL.glRenderbufferStorageMultisample(target, 0, internalformat, width, height)
+
+
+_pr_renderer.glRenderbufferStorageMultisample = _single_sample_storage
+
+
+class RenderError(RuntimeError):
+    """Offscreen OpenGL is not available; the message says what to install."""
+
+
+#: colour of each label in the flat pass: red channel = label * LABEL_STEP
+LABEL_STEP = 32
+
+
+@dataclass
+class Rendering:
+    """What the model generates for one pose."""
+
+    depth_mm: np.ndarray   # (H, W) float32, millimetres along the optical axis, 0 = nothing
+    labels: np.ndarray     # (H, W) uint8 part labels (DESIGN.md), 0 = background
+    points: np.ndarray     # (N, 3) back-projected hand pixels (labels > 0), metres
+    pixels: np.ndarray     # (N, 2) their (row, column)
+
+
+class Renderer:
+    """Reusable offscreen renderer of a :class:`HandModel` seen by a camera ``intrinsics``.
+
+    Parameters
+    ----------
+    intrinsics : Intrinsics
+    model : HandModel
+    background_mm : float, optional
+        Distance of a fronto-parallel wall behind the hand (label 0); ``None`` for no wall.
+    znear, zfar : float
+        Clipping planes in metres.
+    """
+
+    def __init__(self, intrinsics: Intrinsics, model: HandModel | None = None,
+                 background_mm: float | None = None, znear: float = 0.05, zfar: float = 12.0):
+        self.intrinsics = intrinsics
+        self.background_mm = background_mm
+        K = intrinsics
+        # pyrender puts pixel centres at +0.5; ours are at integer coordinates (DESIGN.md).
+        self._camera = pyrender.IntrinsicsCamera(K.fx, K.fy, K.cx + 0.5, K.cy + 0.5, znear, zfar)
+        try:
+            self._gl = pyrender.OffscreenRenderer(K.width, K.height)
+        except Exception as e:  # noqa: BLE001 - any OpenGL/EGL failure gets one clear message
+            plat = os.environ.get("PYOPENGL_PLATFORM")
+            raise RenderError(
+                f"offscreen OpenGL ({plat}) failed: {type(e).__name__}: {str(e).strip()[:200]}. "
+                "Install libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 (EGL), or libosmesa6 with "
+                "PyOpenGL>=3.1.10 and PYOPENGL_PLATFORM=osmesa") from None
+        self._nodes: list = []
+        self.set_model(model or HandModel())
+
+    # ---- scene
+    def set_model(self, model: HandModel) -> None:
+        """Use another hand (size or side); rebuilds the scene once."""
+        self.model = model
+        self.scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[1.0, 1.0, 1.0])
+        self.scene.add(self._camera, pose=np.eye(4))
+        self._hand_node = None
+        sk = model.skin
+        self._faces = sk.faces.astype(np.uint32)
+        # Labels travel as vertex colours (red = label * LABEL_STEP) so the whole hand is one
+        # draw call: per-draw overhead of PyOpenGL dominates a frame on a software rasterizer.
+        self._colors = np.zeros((len(sk.vertices), 4), np.float32)
+        self._colors[:, 0] = sk.label * (LABEL_STEP / 255.0)
+        self._colors[:, 3] = 1.0
+        if self.background_mm is not None:
+            d = self.background_mm / 1000.0
+            K = self.intrinsics
+            hw, hh = 0.6 * K.width * d / K.fx, 0.6 * K.height * d / K.fy
+            import trimesh
+
+            wall = trimesh.Trimesh([[-hw, -hh, -d], [hw, -hh, -d], [hw, hh, -d], [-hw, hh, -d]],
+                                   [[0, 1, 2], [0, 2, 3]], process=False)
+            mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=[0.0, 0.0, 0.0, 1.0])
+            self.scene.add(pyrender.Mesh.from_trimesh(wall, material=mat, smooth=False))
+
+    def _pose_nodes(self, pose: Pose) -> None:
+        verts = self.model.posed_vertices(pose).astype(np.float32)
+        prim = pyrender.Primitive(positions=verts, indices=self._faces, color_0=self._colors)
+        if self._hand_node is not None:
+            self.scene.remove_node(self._hand_node)  # pyrender frees its buffers at the next render
+        self._hand_node = self.scene.add(pyrender.Mesh([prim]))
+
+    # ---- rendering
+    def render(self, pose: Pose, with_points: bool = True) -> Rendering:
+        """Depth (mm), labels and point cloud of ``pose``."""
+        self._pose_nodes(pose)
+        flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.SKIP_CULL_FACES
+        color, depth = self._gl.render(self.scene, flags=flags)
+        labels = ((color[..., 0].astype(np.uint16) + LABEL_STEP // 2) // LABEL_STEP).astype(np.uint8)
+        depth_mm = (depth * 1000.0).astype(np.float32)
+        if with_points:
+            points, pixels = depth_to_points(depth_mm, self.intrinsics, mask=labels > 0)
+        else:
+            points, pixels = np.empty((0, 3)), np.empty((0, 2), dtype=int)
+        return Rendering(depth_mm=depth_mm, labels=labels, points=points, pixels=pixels)
+
+    def render_shaded(self, pose: Pose, colors: dict[int, tuple] | None = None,
+                      supersample: int = 2) -> np.ndarray:
+        """An RGB picture of ``pose`` lit from the camera, parts coloured (for docs and UI)."""
+        import cv2
+
+        colors = colors or PART_COLORS
+        K = self.intrinsics
+        big = Intrinsics(K.fx * supersample, K.fy * supersample, (K.cx + 0.5) * supersample - 0.5,
+                         (K.cy + 0.5) * supersample - 0.5, K.width * supersample,
+                         K.height * supersample)
+        scene = pyrender.Scene(bg_color=[1.0, 1.0, 1.0, 1.0], ambient_light=[0.25, 0.25, 0.25])
+        scene.add(pyrender.IntrinsicsCamera(big.fx, big.fy, big.cx + 0.5, big.cy + 0.5, 0.05, 12.0))
+        scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=3.0), pose=np.eye(4))
+        bones = self.model.forward(pose).bones
+        for piece in self.model.pieces:
+            rgb = np.asarray(colors.get(piece.label, (200, 200, 200)), float) / 255.0
+            mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=[*rgb, 1.0], metallicFactor=0.0,
+                                                     roughnessFactor=0.7)
+            scene.add(pyrender.Mesh.from_trimesh(piece.mesh, material=mat, smooth=True),
+                      pose=bones[piece.bone])
+        gl = pyrender.OffscreenRenderer(big.width, big.height)
+        try:
+            color, _ = gl.render(scene)
+        finally:
+            gl.delete()
+        return cv2.resize(color, (K.width, K.height), interpolation=cv2.INTER_AREA)
+
+    def close(self) -> None:
+        if getattr(self, "_gl", None) is not None:
+            self._gl.delete()
+            self._gl = None
+
+    def __enter__(self) -> "Renderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+#: RGB colours of the part labels in pictures
+PART_COLORS = {
+    LABELS["palm"]: (230, 190, 160), LABELS["thumb"]: (228, 26, 28), LABELS["index"]: (255, 127, 0),
+    LABELS["middle"]: (240, 200, 40), LABELS["ring"]: (77, 175, 74), LABELS["pinky"]: (55, 126, 184),
+    LABELS["forearm"]: (160, 140, 130),
+}
