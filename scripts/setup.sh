@@ -1,0 +1,91 @@
+#!/usr/bin/env bash
+# Set up everything the project needs, idempotently:
+#   1. the Debian packages listed in scripts/apt-packages.txt;
+#   2. a virtualenv at .venv with the project installed editable (pip install -e).
+# Usage: scripts/setup.sh [EXTRAS]     e.g. scripts/setup.sh test  ->  pip install -e ".[test]"
+# A second run with nothing changed takes about a second (stamp file .venv/.setup-stamp).
+set -euo pipefail
+
+_setup_main() {
+    local extras="${1:-}"
+    local root
+    root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+    cd "$root"
+
+    _say() { echo "setup: $*" >&2; }
+
+    # ---- 1. system packages --------------------------------------------------
+    local pkg_list="scripts/apt-packages.txt"
+    local -a wanted=() missing=()
+    local line
+    while IFS= read -r line || [[ -n "$line" ]]; do
+        line="${line%%#*}"
+        line="${line//[[:space:]]/}"
+        [[ -n "$line" ]] && wanted+=("$line")
+    done <"$pkg_list"
+
+    if ! command -v dpkg-query >/dev/null 2>&1; then
+        _say "not a Debian system (no dpkg-query): make sure the equivalents of these are installed: ${wanted[*]}"
+    else
+        local pkg
+        for pkg in "${wanted[@]}"; do
+            if ! dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed"; then
+                missing+=("$pkg")
+            fi
+        done
+        if ((${#missing[@]} == 0)); then
+            _say "system packages present"
+        elif [[ "$(id -u)" == 0 ]]; then
+            _say "installing system packages: ${missing[*]}"
+            apt-get update -qq >&2
+            DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >&2
+        elif command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null; then
+            _say "installing system packages with sudo: ${missing[*]}"
+            sudo -n apt-get update -qq >&2
+            sudo -n env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >&2
+        else
+            _say "missing system packages (continuing; they may be installed under other names). To install them run:"
+            echo "sudo apt-get install -y ${missing[*]}" >&2
+        fi
+    fi
+
+    # ---- 2. Python virtualenv + editable install ------------------------------
+    if [[ ! -x .venv/bin/python ]]; then
+        _say "creating .venv"
+        if ! python3 -m venv .venv; then
+            echo "setup: could not create .venv: install venv support first (Debian/Ubuntu: sudo apt-get install -y python3-venv)" >&2
+            rm -rf .venv
+            exit 1
+        fi
+    fi
+
+    local spec="."
+    [[ -n "$extras" ]] && spec=".[$extras]"
+    # The stamp holds the hash of pyproject.toml on its first line, then one line per
+    # extras set installed against it, so that alternating ./run.sh and ./test.sh
+    # does not reinstall each time. Any install with extras also covers the plain install.
+    local stamp=".venv/.setup-stamp" base want up_to_date=0
+    base="$(sha256sum pyproject.toml | cut -d' ' -f1)"
+    want="$(printf '%s\nextras=%s\n' "$base" "$extras" | sha256sum | cut -d' ' -f1)"
+    if [[ -f "$stamp" && "$(head -n1 "$stamp")" == "$base" ]]; then
+        if grep -qxF "$want" "$stamp" || [[ -z "$extras" && "$(wc -l <"$stamp")" -ge 2 ]]; then
+            up_to_date=1
+        fi
+    fi
+    if ((up_to_date)); then
+        _say "python environment up to date (.venv, pip install -e \"$spec\")"
+    else
+        _say "upgrading pip"
+        .venv/bin/python -m pip install --quiet --upgrade pip
+        _say "pip install -e \"$spec\" (into .venv)"
+        .venv/bin/python -m pip install --quiet -e "$spec"
+        if [[ ! -f "$stamp" || "$(head -n1 "$stamp")" != "$base" ]]; then
+            echo "$base" >"$stamp"
+        fi
+        echo "$want" >>"$stamp"
+        _say "done"
+    fi
+}
+
+_setup_main "$@"
+unset -f _setup_main _say
