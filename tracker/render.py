@@ -53,6 +53,11 @@ def _single_sample_storage(target, samples, internalformat, width, height):
 _pr_renderer.glRenderbufferStorageMultisample = _single_sample_storage
 
 
+def pyrender_camera(K: Intrinsics, znear: float = 0.05, zfar: float = 12.0):
+    """A pyrender camera for ``K``. pyrender puts pixel centres at +0.5, ours are integers."""
+    return pyrender.IntrinsicsCamera(K.fx, K.fy, K.cx + 0.5, K.cy + 0.5, znear, zfar)
+
+
 class RenderError(RuntimeError):
     """Offscreen OpenGL is not available; the message says what to install."""
 
@@ -89,8 +94,7 @@ class Renderer:
         self.intrinsics = intrinsics
         self.background_mm = background_mm
         K = intrinsics
-        # pyrender puts pixel centres at +0.5; ours are at integer coordinates (DESIGN.md).
-        self._camera = pyrender.IntrinsicsCamera(K.fx, K.fy, K.cx + 0.5, K.cy + 0.5, znear, zfar)
+        self._camera = pyrender_camera(K, znear, zfar)
         try:
             self._gl = pyrender.OffscreenRenderer(K.width, K.height)
         except Exception as e:  # noqa: BLE001 - any OpenGL/EGL failure gets one clear message
@@ -99,7 +103,7 @@ class Renderer:
                 f"offscreen OpenGL ({plat}) failed: {type(e).__name__}: {str(e).strip()[:200]}. "
                 "Install libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 (EGL), or libosmesa6 with "
                 "PyOpenGL>=3.1.10 and PYOPENGL_PLATFORM=osmesa") from None
-        self._nodes: list = []
+        self._gl_shaded = None
         self.set_model(model or HandModel())
 
     # ---- scene
@@ -159,7 +163,7 @@ class Renderer:
                          (K.cy + 0.5) * supersample - 0.5, K.width * supersample,
                          K.height * supersample)
         scene = pyrender.Scene(bg_color=[1.0, 1.0, 1.0, 1.0], ambient_light=[0.25, 0.25, 0.25])
-        scene.add(pyrender.IntrinsicsCamera(big.fx, big.fy, big.cx + 0.5, big.cy + 0.5, 0.05, 12.0))
+        scene.add(pyrender_camera(big))
         scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=3.0), pose=np.eye(4))
         bones = self.model.forward(pose).bones
         for piece in self.model.pieces:
@@ -168,23 +172,45 @@ class Renderer:
                                                      roughnessFactor=0.7)
             scene.add(pyrender.Mesh.from_trimesh(piece.mesh, material=mat, smooth=True),
                       pose=bones[piece.bone])
-        gl = pyrender.OffscreenRenderer(big.width, big.height)
-        try:
-            color, _ = gl.render(scene)
-        finally:
-            gl.delete()
+        if self._gl_shaded is None:
+            self._gl_shaded = pyrender.OffscreenRenderer(big.width, big.height)
+        self._gl_shaded.viewport_width, self._gl_shaded.viewport_height = big.width, big.height
+        color, _ = self._gl_shaded.render(scene)
         return cv2.resize(color, (K.width, K.height), interpolation=cv2.INTER_AREA)
 
     def close(self) -> None:
-        if getattr(self, "_gl", None) is not None:
-            self._gl.delete()
-            self._gl = None
+        """Free this renderer's OpenGL context (other renderers keep working)."""
+        for name in ("_gl", "_gl_shaded"):
+            gl = getattr(self, name, None)
+            if gl is not None:
+                _delete_offscreen(gl)
+                setattr(self, name, None)
 
     def __enter__(self) -> "Renderer":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _delete_offscreen(gl) -> None:
+    """Like ``OffscreenRenderer.delete`` but without ``eglTerminate``: the EGL display is shared
+    by every context of the process, and terminating it breaks the renderers still alive."""
+    platform = gl._platform
+    if platform is None:
+        return
+    if not hasattr(platform, "_egl_context"):
+        gl.delete()
+        return
+    from OpenGL.EGL import eglDestroyContext
+
+    platform.make_current()
+    gl._renderer.delete()
+    if platform._egl_context is not None:
+        eglDestroyContext(platform._egl_display, platform._egl_context)
+        platform._egl_context = None
+    platform._egl_display = None   # so the platform's __del__ does not terminate it either
+    gl._renderer = gl._platform = None
 
 
 #: RGB colours of the part labels in pictures

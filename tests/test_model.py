@@ -1,0 +1,120 @@
+import numpy as np
+import pytest
+
+from tracker.model import (ANGLE_INDEX, ANGLE_NAMES, FINGERS, JOINT_NAMES, LABELS, HandModel,
+                           HandShape, Pose, apply_coupling, euler_to_matrix, load_table,
+                           matrix_to_euler)
+
+
+def pose_with(**deg):
+    p = Pose(palm_center=[0.0, 0.0, -0.5])
+    for k, v in deg.items():
+        p.angles[ANGLE_INDEX[k]] = np.radians(v)
+    p.angles = apply_coupling(p.angles)
+    return p
+
+
+def test_dof_counts():
+    t = load_table()
+    assert len(ANGLE_NAMES) == 21 and len(Pose().vector) == 27
+    assert len(JOINT_NAMES) == 21 and JOINT_NAMES[0] == "wrist"   # wrist root + 20 joints
+    assert len(t.free_angles) == 15                                # 3 free angles per finger
+    assert np.all(t.lower_deg < t.upper_deg)
+
+
+def test_zero_pose_conventions():
+    m = HandModel()
+    kin = m.forward(Pose(palm_center=[0.01, 0.02, -0.5]))
+    j = dict(zip(JOINT_NAMES, kin.joints))
+    v_t = j["middle_mcp"] - [0.01, 0.02, -0.5]
+    assert np.allclose(v_t / np.linalg.norm(v_t), [0, 1, 0], atol=1e-9)   # palm -> middle MCP is +y
+    assert j["thumb_tip"][0] > 0.04                                         # right thumb at +x
+    assert all(j[f"{f}_tip"][1] > j[f"{f}_mcp"][1] for f in FINGERS[1:])    # fingers up
+    # the palm faces the camera: the palm skin is in front (+z) of the palm centre
+    palm = m.mesh(Pose(palm_center=[0, 0, -0.5]))
+    assert palm.vertices[palm.vertex_attributes["label"] == LABELS["palm"]][:, 2].max() > -0.5 + 0.01
+
+
+def test_euler_roundtrip_and_zyx():
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        a = rng.uniform([-1.4, -1.4, -3], [1.4, 1.4, 3])
+        assert np.allclose(matrix_to_euler(euler_to_matrix(*a)), a, atol=1e-9)
+    rz = euler_to_matrix(0, 0, np.pi / 2)
+    assert np.allclose(rz @ [0, 1, 0], [-1, 0, 0], atol=1e-12)
+    assert np.allclose(euler_to_matrix(0.3, 0, 0) @ [0, 0, 1], [0, -np.sin(0.3), np.cos(0.3)])
+
+
+def test_flexion_and_abduction_signs():
+    m = HandModel()
+    tip = lambda p, f: m.forward(p).joints[JOINT_NAMES.index(f"{f}_tip")]
+    open_ = pose_with()
+    for f in FINGERS[1:]:
+        bent = pose_with(**{f"{f}_mcp_flex": 45})
+        assert tip(bent, f)[2] > tip(open_, f)[2] + 0.02    # flexion curls toward the palm side
+    assert tip(pose_with(index_mcp_abd=15), "index")[0] > tip(open_, "index")[0] + 0.01
+    assert tip(pose_with(pinky_mcp_abd=-15), "pinky")[0] < tip(open_, "pinky")[0] - 0.01
+    assert tip(pose_with(thumb_cmc_flex=40), "thumb")[0] < tip(open_, "thumb")[0] - 0.01
+
+
+def test_coupling():
+    a = apply_coupling(pose_with(index_pip_flex=60, thumb_mcp_flex=30).angles)
+    assert np.isclose(np.degrees(a[ANGLE_INDEX["index_dip_flex"]]), 40.0, atol=0.01)
+    assert np.degrees(a[ANGLE_INDEX["thumb_ip_flex"]]) > 0
+
+
+def test_left_hand_mirrors_right():
+    p = pose_with(index_mcp_flex=30, thumb_cmc_abd=20)
+    p.rotation[:] = np.radians([5, -8, 30])
+    right, left = HandModel(HandShape(hand="right")), HandModel(HandShape(hand="left"))
+    R = euler_to_matrix(*p.rotation)
+    to_hand = lambda X: (X - p.palm_center) @ R          # camera -> hand frame
+    jr, jl = to_hand(right.forward(p).joints), to_hand(left.forward(p).joints)
+    assert np.allclose(jl, jr * [-1, 1, 1], atol=1e-9)
+    for b in left.forward(p).bones:
+        assert np.isclose(np.linalg.det(b[:3, :3]), 1.0)   # still proper rotations
+    ml = left.mesh(p)
+    assert ml.is_winding_consistent and ml.volume > 0        # mirrored skin keeps outward normals
+
+
+def test_scale_and_finger_lengths():
+    p = Pose(palm_center=[0, 0, -0.5])
+    base = HandModel().forward(p).joints - p.palm_center
+    big = HandModel(HandShape(scale=1.2)).forward(p).joints - p.palm_center
+    assert np.allclose(big, 1.2 * base)
+    long_index = HandModel(HandShape(finger_scale=(("index", 1.3),))).forward(p).joints - p.palm_center
+    i_tip, m_tip = JOINT_NAMES.index("index_tip"), JOINT_NAMES.index("middle_tip")
+    assert np.allclose(long_index[m_tip], base[m_tip])
+    assert np.linalg.norm(long_index[i_tip] - base[i_tip]) > 0.02
+
+
+def test_skin_labels_and_size():
+    m = HandModel()
+    mesh = m.mesh(Pose(palm_center=[0, 0, -0.5]))
+    labels = mesh.vertex_attributes["label"]
+    assert set(np.unique(labels)) == set(range(1, 8))
+    hand = mesh.vertices[labels != LABELS["forearm"]]
+    assert 0.17 < np.ptp(hand[:, 1]) < 0.23                    # wrist to middle tip ~ 19 cm
+    palm = mesh.vertices[labels == LABELS["palm"]]
+    assert 0.022 < np.ptp(palm[:, 2]) < 0.035                  # a palm of realistic thickness
+    # the model fingertip is the far end of the skin on the distal bone's axis
+    kin = m.forward(Pose(palm_center=[0, 0, -0.5]))
+    mid = mesh.vertices[labels == LABELS["middle"]]
+    assert np.isclose(mid[:, 1].max(), kin.fingertips[2][1], atol=5e-4)
+
+
+def test_fingers_taper_toward_tips():
+    t = load_table().raw["fingers"]
+    for f in FINGERS:
+        assert np.all(np.diff(t[f]["radii"]) < 0), f
+
+
+def test_pose_json_roundtrip_and_errors():
+    p = pose_with(index_pip_flex=30)
+    q = Pose.from_json(p.to_json())
+    assert np.allclose(q.vector, p.vector)
+    assert np.all(Pose.from_json({"palm_center": [0, 0, -0.4]}).angles == 0)   # missing angles are 0
+    with pytest.raises(ValueError, match="unknown angle 'index_flex'"):
+        Pose.from_json({"angles_deg": {"index_flex": 3}})
+    with pytest.raises(ValueError, match="3 numbers"):
+        Pose.from_json({"palm_center": [0, 0]})
