@@ -308,7 +308,7 @@ class RecordingWriter:
             raise RecordingError(self.path, "exists and is not a folder")
         if self.path.exists() and any(self.path.iterdir()):
             if not overwrite:
-                raise RecordingError(self.path, "folder is not empty (pass overwrite=True to replace it)")
+                raise RecordingError(self.path, "folder is not empty; refusing to overwrite it (ask for overwrite explicitly, e.g. --overwrite)")
             for p in (self.path / name for name in OWN_FILES):
                 if p.is_dir() and not p.is_symlink():
                     shutil.rmtree(p)

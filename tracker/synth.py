@@ -1,0 +1,311 @@
+"""The six synthetic sequences of the paper's section 9, with ground truth and sensor noise.
+
+Each sequence is a list of :class:`~tracker.model.Pose`, smooth in time (minimum-jerk blends
+between key poses), inside the static limits and, for the global rotation, inside the ranges of
+the paper's eq. (1). :func:`render_sequence` renders any pose list to a recording with a
+``labels/`` folder and a ``gt.jsonl`` holding the track-output keys of DESIGN.md.
+
+The noise model imitates a Kinect-class structured-light sensor: depth quantized in disparity
+(step growing with z^2), axial noise growing with distance (Nguyen et al. 2012), missing pixels
+along silhouettes and in the projector's shadow, isolated dropouts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from .camera import Intrinsics, project
+from .io import RecordingMeta, RecordingWriter
+from .model import (ANGLE_INDEX, ANGLE_NAMES, FINGER_LABEL, FINGERS, JOINT_NAMES, HandModel,
+                    HandShape, Pose, apply_coupling, load_table)
+from .render import Renderer, Rendering
+
+SEQUENCES = ("grasp", "abduction", "single-finger", "two-finger", "rotation", "grasp-rotation")
+FPS = 30.0
+BACKGROUND_MM = 2000.0  # a far wall behind the hand
+
+
+# --------------------------------------------------------------------------- key poses
+
+def _angles(**deg: float) -> np.ndarray:
+    """Local angles (rad) from named degrees; derived angles follow the coupling table."""
+    a = np.zeros(len(ANGLE_NAMES))
+    for name, value in deg.items():
+        a[ANGLE_INDEX[name]] = np.radians(value)
+    return apply_coupling(a)
+
+
+def _finger_flex(finger: str, amount: float) -> dict[str, float]:
+    """Degrees of a natural flexion of ``finger``; ``amount`` 0 (open) .. 1 (curled)."""
+    if finger == "thumb":
+        return {"thumb_cmc_flex": 38 * amount, "thumb_cmc_abd": 12 * amount,
+                "thumb_mcp_flex": 45 * amount}
+    return {f"{finger}_mcp_flex": 82 * amount, f"{finger}_pip_flex": 98 * amount}
+
+
+def _flexed(fingers: Iterable[str], amount: float = 1.0, base: dict | None = None) -> np.ndarray:
+    deg = dict(base or {})
+    for f in fingers:
+        deg.update(_finger_flex(f, amount))
+    return _angles(**deg)
+
+
+OPEN = _angles()
+FIST = _flexed(FINGERS)
+SPREAD = _angles(index_mcp_abd=15, middle_mcp_abd=2, ring_mcp_abd=-10, pinky_mcp_abd=-20,
+                 thumb_cmc_abd=40)
+CLOSED = _angles(index_mcp_abd=-4, middle_mcp_abd=0, ring_mcp_abd=3, pinky_mcp_abd=4,
+                 thumb_cmc_abd=-5)
+
+
+def _min_jerk(s: np.ndarray) -> np.ndarray:
+    """Minimum-jerk blend 0 -> 1 (zero velocity and acceleration at both ends)."""
+    s = np.clip(s, 0.0, 1.0)
+    return s ** 3 * (10 - 15 * s + 6 * s ** 2)
+
+
+def _keyframes(keys: list[tuple[float, np.ndarray]], t: np.ndarray) -> np.ndarray:
+    """Blend key vectors ``(time_s, value)`` at times ``t`` with minimum-jerk segments."""
+    times = np.array([k[0] for k in keys])
+    values = np.stack([k[1] for k in keys])
+    i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(keys) - 2)
+    s = _min_jerk((t - times[i]) / np.maximum(times[i + 1] - times[i], 1e-9))
+    return values[i] + s[:, None] * (values[i + 1] - values[i])
+
+
+def _cycle(a: np.ndarray, b: np.ndarray, n: int, hold: float, move: float,
+           start: float = 0.3) -> list[tuple[float, np.ndarray]]:
+    """Key poses a -> b -> a repeated ``n`` times, holding each ``hold`` s, moving in ``move`` s."""
+    keys, t = [(0.0, a)], start
+    for _ in range(n):
+        keys += [(t, a), (t + move, b), (t + move + hold, b), (t + 2 * move + hold, a)]
+        t += 2 * (move + hold)
+    return keys + [(t, a)]
+
+
+def _sequence_of(gestures: list[np.ndarray], move: float = 0.6, hold: float = 0.4,
+                 rest: float = 0.4) -> list[tuple[float, np.ndarray]]:
+    """Open -> gesture -> open for each gesture in turn."""
+    keys, t = [(0.0, OPEN)], rest
+    for g in gestures:
+        keys += [(t, OPEN), (t + move, g), (t + move + hold, g), (t + 2 * move + hold, OPEN)]
+        t += 2 * move + hold + rest
+    return keys + [(t, OPEN)]
+
+
+def _wander(t: np.ndarray, rng: np.random.Generator, amplitude: np.ndarray,
+            periods=(4.7, 7.3, 11.1)) -> np.ndarray:
+    """Slow smooth drift: a sum of sinusoids with random phases, per column of ``amplitude``."""
+    out = np.zeros((len(t), len(amplitude)))
+    for p in periods:
+        phase = rng.uniform(0, 2 * np.pi, len(amplitude))
+        out += np.sin(2 * np.pi * t[:, None] / p + phase) / len(periods)
+    return out * amplitude
+
+
+def _rotation_sweep(t: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """rx, ry within +-15 deg and rz within +-90 deg (eq. 1), reaching the bounds."""
+    lim = np.radians(load_table().global_limits_deg)       # rows rx, ry, rz
+    ramp = _min_jerk(t / 1.0)                              # start at rest, no jump
+    return np.stack([lim[0, 1] * np.sin(2 * np.pi * t / 3.0),
+                     lim[1, 1] * np.sin(2 * np.pi * t / 4.0 + 0.8),
+                     lim[2, 1] * np.sin(2 * np.pi * t / 8.0)], axis=1) * ramp[:, None] * scale
+
+
+def sequence_poses(name: str, seed: int = 0, fps: float = FPS,
+                   palm_center=(0.0, 0.0, -0.55)) -> list[Pose]:
+    """The poses of synthetic sequence ``name`` (one of :data:`SEQUENCES`) at ``fps``.
+
+    Parameters
+    ----------
+    name : str
+        ``grasp`` (all fingers close and open), ``abduction`` (spread and close),
+        ``single-finger`` (each finger flexes in turn), ``two-finger`` (two fingers flex
+        together), ``rotation`` (open hand, global rotation over eq. (1)), ``grasp-rotation``.
+    seed : int
+        Seed of the small natural drift of the palm.
+    """
+    rng = np.random.default_rng(seed)
+    if name == "grasp":
+        keys = _cycle(OPEN, FIST, 3, hold=0.5, move=1.0)
+    elif name == "abduction":
+        keys = _cycle(CLOSED, SPREAD, 4, hold=0.4, move=0.8)
+    elif name == "single-finger":
+        keys = _sequence_of([_flexed([f]) for f in FINGERS])
+    elif name == "two-finger":
+        pairs = [("index", "middle"), ("middle", "ring"), ("ring", "pinky"), ("thumb", "index"),
+                 ("index", "pinky")]
+        keys = _sequence_of([_flexed(p) for p in pairs])
+    elif name == "rotation":
+        keys = [(0.0, OPEN), (10.0, OPEN)]
+    elif name == "grasp-rotation":
+        keys = _cycle(OPEN, FIST, 3, hold=0.4, move=1.1)
+    else:
+        raise ValueError(f"unknown sequence {name!r}; choose one of {', '.join(SEQUENCES)}")
+    duration = keys[-1][0]
+    t = np.arange(int(round(duration * fps))) / fps
+    angles = _keyframes(keys, t)
+    centers = np.asarray(palm_center) + _wander(t, rng, np.array([0.015, 0.012, 0.025]))
+    if name in ("rotation", "grasp-rotation"):
+        rot = _rotation_sweep(t)
+    else:   # a hand held in the air is never quite still
+        rot = _wander(t, rng, np.radians([4.0, 4.0, 8.0]))
+    return [Pose(c, r, a) for c, r, a in zip(centers, rot, angles)]
+
+
+# --------------------------------------------------------------------------- sensor noise
+
+@dataclass(frozen=True)
+class KinectNoise:
+    """Kinect-class depth noise (all lengths in metres unless noted).
+
+    disparity_step : depth quantization dz = disparity_step * z^2 (Khoshelham & Elberink 2012).
+    sigma0, sigma2, z_ref : axial noise sigma(z) = sigma0 + sigma2 (z - z_ref)^2 (Nguyen 2012).
+    edge_jump_mm : a depth step this large between neighbours is a silhouette.
+    edge_drop : probability that a silhouette pixel has no reading.
+    shadow_px : width of the projector shadow right of near edges (pixels without reading).
+    dropout : probability of an isolated missing pixel anywhere.
+    """
+
+    disparity_step: float = 2.85e-3
+    sigma0: float = 0.0012
+    sigma2: float = 0.0019
+    z_ref: float = 0.4
+    edge_jump_mm: float = 25.0
+    edge_drop: float = 0.5
+    shadow_px: int = 2
+    dropout: float = 0.002
+
+    def apply(self, depth_mm: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """A noisy copy of a clean depth image (mm, 0 = no reading)."""
+        d = depth_mm.astype(np.float64)
+        valid = d > 0
+        # silhouettes: a big step to any 4-neighbour (pixels on both sides of the step)
+        pad = np.pad(d, 1, mode="edge")
+        step = np.zeros(d.shape, bool)
+        for dv, du in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+            nb = pad[1 + dv:1 + dv + d.shape[0], 1 + du:1 + du + d.shape[1]]
+            step |= np.abs(nb - d) > self.edge_jump_mm
+        missing = step & (rng.random(d.shape) < self.edge_drop)
+        # shadow of the projector (offset along +u): far pixels just right of a near edge
+        near_edge = np.zeros(d.shape, bool)
+        near_edge[:, :-1] = (d[:, 1:] - d[:, :-1]) > self.edge_jump_mm
+        for s in range(1, self.shadow_px + 1):
+            missing[:, s:] |= near_edge[:, :-s]
+        missing |= rng.random(d.shape) < self.dropout
+        z = d * 1e-3
+        sigma = self.sigma0 + self.sigma2 * (z - self.z_ref) ** 2
+        z = z + rng.standard_normal(d.shape) * sigma
+        with np.errstate(divide="ignore"):
+            disparity = np.round(1.0 / z / self.disparity_step) * self.disparity_step
+            z = 1.0 / disparity
+        out = np.where(valid & ~missing, z * 1e3, 0.0)
+        return out.astype(np.float32)
+
+
+# --------------------------------------------------------------------------- ground truth
+
+def fingertip_visibility(tips_px: np.ndarray, tip_depth_mm: np.ndarray, r: Rendering,
+                         tol_mm: float = 8.0, radius_px: int = 1) -> np.ndarray:
+    """Whether each fingertip is seen: near its projection, a pixel of its finger at its depth.
+
+    ``tol_mm`` is about a fingertip's radius: at a silhouette the skin next to the tip point is up
+    to a radius in front of it, while a tip curled behind its own phalanx (a fist) is farther.
+    """
+    h, w = r.labels.shape
+    vis = np.zeros(len(FINGERS), bool)
+    for i, f in enumerate(FINGERS):
+        u, v = np.round(tips_px[i]).astype(int)
+        u0, u1, v0, v1 = max(u - radius_px, 0), min(u + radius_px + 1, w), max(v - radius_px, 0), \
+            min(v + radius_px + 1, h)
+        if u0 >= u1 or v0 >= v1:
+            continue
+        lab, dep = r.labels[v0:v1, u0:u1], r.depth_mm[v0:v1, u0:u1]
+        vis[i] = bool(np.any((lab == FINGER_LABEL[f]) & (np.abs(dep - tip_depth_mm[i]) < tol_mm)))
+    return vis
+
+
+def ground_truth(frame: int, t: float, pose: Pose, model: HandModel, r: Rendering,
+                 K: Intrinsics) -> dict:
+    """One gt.jsonl object: the track-output keys of DESIGN.md, plus ``joints``."""
+    kin = model.forward(pose)
+    tips = kin.fingertips
+    px = project(tips, K)
+    vis = fingertip_visibility(px, -tips[:, 2] * 1e3, r)
+    gt = {"frame": frame, "t": round(t, 6), "hand_found": bool((r.labels > 0).any())}
+    gt.update(pose.to_json())
+    gt["fingertips"] = {f: tips[i].tolist() if vis[i] else None for i, f in enumerate(FINGERS)}
+    gt["fingertips_px"] = {f: px[i].tolist() if vis[i] else None for i, f in enumerate(FINGERS)}
+    gt["model_fingertips"] = {f: tips[i].tolist() for i, f in enumerate(FINGERS)}
+    gt["joints"] = {n: kin.joints[j].tolist() for j, n in enumerate(JOINT_NAMES)}
+    return gt
+
+
+def render_sequence(poses: list[Pose], out: str | Path, shape: HandShape = HandShape(),
+                    K: Intrinsics | None = None, noise: str = "none", seed: int = 0,
+                    overwrite: bool = False, extra_meta: dict | None = None,
+                    progress: Callable[[Iterable], Iterable] | None = None) -> Path:
+    """Render ``poses`` to a recording at ``out`` with labels and ground truth.
+
+    Parameters
+    ----------
+    noise : ``"none"`` or ``"kinect"`` (:class:`KinectNoise`).
+    overwrite : replace an existing recording at ``out`` (refused otherwise).
+    progress : optional wrapper of the frame iterator (e.g. ``tqdm``).
+    """
+    if noise not in ("none", "kinect"):
+        raise ValueError(f"noise must be 'none' or 'kinect', got {noise!r}")
+    K = K or Intrinsics.kinect_qvga()
+    model = HandModel(shape)
+    meta = RecordingMeta(width=K.width, height=K.height, intrinsics=K, depth_unit_mm=1.0,
+                         fps=FPS, hand=shape.hand, source="synthetic",
+                         extra={"noise": noise, "seed": seed, "scale": shape.scale,
+                                **(extra_meta or {})})
+    rng = np.random.default_rng(seed + 7919)
+    noise_model = KinectNoise()
+    frames = range(len(poses))
+    with Renderer(K, model, background_mm=BACKGROUND_MM) as renderer, \
+            RecordingWriter(out, meta, overwrite=overwrite) as writer:
+        for i in (progress(frames) if progress else frames):
+            r = renderer.render(poses[i], with_points=False)
+            depth = noise_model.apply(r.depth_mm, rng) if noise == "kinect" else r.depth_mm
+            t = i / FPS
+            writer.write(depth, labels=r.labels, gt=ground_truth(i, t, poses[i], model, r, K), t=t)
+    return Path(out)
+
+
+def read_poses(path: str | Path) -> list[Pose]:
+    """Poses from a JSON-lines file (DESIGN.md pose keys); ValueError names the bad line."""
+    import json
+
+    from .model import limit_violations
+
+    path = Path(path)
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read ({e.strerror or e})") from None
+    poses = []
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            obj = json.loads(line)
+            if not isinstance(obj, dict):
+                raise ValueError("expected a JSON object")
+            pose = Pose.from_json(obj)
+        except ValueError as e:   # json.JSONDecodeError is a ValueError
+            raise ValueError(f"{path} line {n}: {e}") from None
+        bad = limit_violations(pose)
+        if bad:
+            raise ValueError(f"{path} line {n}: {bad[0]}" + (f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""))
+        if pose.palm_center[2] >= -0.05:
+            raise ValueError(f"{path} line {n}: palm_center z must be < -0.05 m (in front of the camera)")
+        poses.append(pose)
+    if not poses:
+        raise ValueError(f"{path}: no poses in the file")
+    return poses
