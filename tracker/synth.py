@@ -87,7 +87,7 @@ def _cycle(a: np.ndarray, b: np.ndarray, n: int, hold: float, move: float,
     return keys + [(t, a)]
 
 
-def _sequence_of(gestures: list[np.ndarray], move: float = 0.6, hold: float = 0.4,
+def _sequence_of(gestures: list[np.ndarray], move: float = 0.7, hold: float = 0.3,
                  rest: float = 0.4) -> list[tuple[float, np.ndarray]]:
     """Open -> gesture -> open for each gesture in turn."""
     keys, t = [(0.0, OPEN)], rest

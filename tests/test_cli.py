@@ -1,0 +1,73 @@
+"""Every CLI error is one clear line on stderr and a non-zero exit."""
+import json
+import subprocess
+import sys
+
+import cv2
+import pytest
+
+from .conftest import ROOT, SHARED_DATA
+
+
+def run(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "tracker", *map(str, args)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def one_line_error(res, *words):
+    assert res.returncode != 0
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    for w in words:
+        assert w in lines[0], lines[0]
+    assert "Traceback" not in res.stderr
+
+
+def test_help():
+    res = run("--help")
+    assert res.returncode == 0 and "synth" in res.stdout and "show" in res.stdout
+    assert "--poses" in run("synth", "--help").stdout
+
+
+def test_show_real_frame(tmp_path):
+    out = tmp_path / "f.png"
+    res = run("show", SHARED_DATA / "sr305-open-hand", "--frame", 3, "--out", out)
+    assert res.returncode == 0, res.stderr
+    img = cv2.imread(str(out))
+    assert img.shape[1] == 640 and img.shape[0] > 480
+
+
+def test_show_errors(tmp_path):
+    one_line_error(run("show", tmp_path / "nope", "--out", tmp_path / "x.png"), "nope", "does not exist")
+    one_line_error(run("show", SHARED_DATA / "sr305-open-hand", "--frame", 99, "--out",
+                       tmp_path / "x.png"), "frame 99 out of range")
+    one_line_error(run("show", SHARED_DATA / "sr305-open-hand", "--out", tmp_path), "is a folder")
+    one_line_error(run("show", SHARED_DATA / "sr305-open-hand", "--out",
+                       tmp_path / "no" / "dir" / "x.png"), "could not write")
+
+
+def test_synth_errors(tmp_path):
+    one_line_error(run("synth", "--sequence", "juggle", "--out", tmp_path / "a"), "invalid choice")
+    one_line_error(run("synth", "--out", tmp_path / "a"), "--sequence", "--poses")
+    (tmp_path / "user").mkdir()
+    (tmp_path / "user" / "notes.txt").write_text("mine")
+    one_line_error(run("synth", "--sequence", "grasp", "--out", tmp_path / "user"), "not empty")
+    assert (tmp_path / "user" / "notes.txt").read_text() == "mine"      # untouched
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text(json.dumps({"angles_deg": {"index_pip_flex": 20}}) + "\n{oops\n")
+    one_line_error(run("synth", "--poses", bad, "--out", tmp_path / "b"), "bad.jsonl line 2")
+    bad.write_text(json.dumps({"angles_deg": {"index_pip_flex": 150}}) + "\n")
+    one_line_error(run("synth", "--poses", bad, "--out", tmp_path / "b"), "line 1",
+                   "index_pip_flex = 150.0 outside [0, 110]")
+    one_line_error(run("synth", "--poses", tmp_path / "missing.jsonl", "--out", tmp_path / "b"),
+                   "missing.jsonl")
+    one_line_error(run("synth", "--sequence", "grasp", "--scale", "-1", "--out", tmp_path / "c"),
+                   "scale must be positive")
+
+
+@pytest.mark.slow
+def test_demo(tmp_path):
+    res = run("demo", "--sequence", "abduction", "--out", tmp_path, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "abduction-kinect.png").is_file()
+    assert run("demo", "--sequence", "abduction", "--out", tmp_path, timeout=300).returncode == 0
