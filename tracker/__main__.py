@@ -103,6 +103,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from . import bench
+
+    kw = {"frames": args.frames} if args.frames else {}
+    bench.run(args.name, json_path=args.json, **kw)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .synth import SEQUENCES
 
@@ -141,6 +149,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--noise", choices=("none", "kinect"), default="kinect")
     s.add_argument("--out", default="out/demo", metavar="DIR", help="default: out/demo")
     s.set_defaults(func=cmd_demo)
+
+    s = sub.add_parser("bench", help="run a benchmark and print its table",
+                       description="Speed and accuracy benchmarks; figures go in the README.")
+    s.add_argument("name", choices=("render",), help="render: renderer speed at 320 x 240")
+    s.add_argument("--frames", type=int, default=None, help="frames to time (default: 300)")
+    s.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    s.set_defaults(func=cmd_bench)
     return p
 
 

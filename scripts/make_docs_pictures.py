@@ -1,0 +1,78 @@
+"""Regenerate the pictures under docs/ for the foundation: the hand model and the sequences.
+
+    .venv/bin/python scripts/make_docs_pictures.py
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tracker import viz  # noqa: E402
+from tracker.camera import Intrinsics  # noqa: E402
+from tracker.model import ANGLE_INDEX, HandModel, HandShape, Pose, apply_coupling  # noqa: E402
+from tracker.render import Renderer  # noqa: E402
+from tracker.synth import BACKGROUND_MM, SEQUENCES, KinectNoise, sequence_poses  # noqa: E402
+
+
+def pose(rot=(0, 0, 0), center=(0, -0.01, -0.5), **deg) -> Pose:
+    p = Pose(palm_center=center, rotation=np.radians(rot))
+    for k, v in deg.items():
+        p.angles[ANGLE_INDEX[k]] = np.radians(v)
+    p.angles = apply_coupling(p.angles)
+    return p
+
+
+def hand_model_picture(out: Path) -> None:
+    K = Intrinsics(500, 500, 199.5, 199.5, 400, 400)
+    fist = {f"{f}_{j}": v for f in ("index", "middle", "ring", "pinky")
+            for j, v in (("mcp_flex", 80), ("pip_flex", 95))}
+    poses = [
+        ("open, palm to camera", pose()),
+        ("spread", pose(index_mcp_abd=15, ring_mcp_abd=-10, pinky_mcp_abd=-20, thumb_cmc_abd=40)),
+        ("fist", pose(thumb_cmc_flex=38, thumb_cmc_abd=12, thumb_mcp_flex=45, **fist)),
+        ("pointing, rotated", pose(rot=(10, -35, 20), **{k: v for k, v in fist.items()
+                                                         if not k.startswith("index")},
+                                   thumb_cmc_flex=30, thumb_mcp_flex=40)),
+        ("side view, fingers bent", pose(rot=(0, 80, 0), index_mcp_flex=30, middle_mcp_flex=45,
+                                         middle_pip_flex=30, ring_mcp_flex=60, ring_pip_flex=60,
+                                         pinky_mcp_flex=75, pinky_pip_flex=90)),
+    ]
+    tiles = []
+    for hand in ("right", "left"):
+        with Renderer(K, HandModel(HandShape(hand=hand))) as r:
+            for name, p in poses:
+                tiles.append(viz.caption(r.render_shaded(p, supersample=3), f"{hand}: {name}"))
+    viz.save_png(out, viz.grid(tiles, columns=len(poses)))
+
+
+def sequences_picture(out: Path) -> None:
+    K = Intrinsics.kinect_qvga()
+    rng = np.random.default_rng(0)
+    tiles = []
+    with Renderer(K, background_mm=BACKGROUND_MM) as r:
+        for name in SEQUENCES:
+            poses = sequence_poses(name)
+            # a frame of the middle third where the hand is most articulated
+            third = len(poses) // 3
+            i = third + int(np.argmax([np.abs(q.angles).sum() for q in poses[third:2 * third]]))
+            p = poses[i]
+            rr = r.render(p, with_points=False)
+            noisy = KinectNoise().apply(rr.depth_mm, rng)
+            tiles += [viz.caption(viz.label_image(rr.labels), f"{name}: labels"),
+                      viz.caption(viz.depth_image(rr.depth_mm), f"{name}: clean depth"),
+                      viz.caption(viz.depth_image(noisy), f"{name}: kinect noise")]
+    viz.save_png(out, viz.grid(tiles, columns=6))
+
+
+if __name__ == "__main__":
+    docs = ROOT / "docs"
+    docs.mkdir(exist_ok=True)
+    hand_model_picture(docs / "hand_model.png")
+    sequences_picture(docs / "synthetic_sequences.png")
+    print("wrote docs/hand_model.png and docs/synthetic_sequences.png")
