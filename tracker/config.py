@@ -1,0 +1,98 @@
+"""Every tunable constant of the tracker, in one place (lengths in metres, depths in mm).
+
+Stages take their own section (``DetectConfig``, ``ParseConfig``, ...); :class:`TrackerConfig`
+gathers them. Defaults follow the paper where it gives a number (c = 0.2 m in eq. 2) and were
+measured on the synthetic benchmarks elsewhere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class DetectConfig:
+    """Hand detection (paper section 5)."""
+
+    #: eq. (2): foreground is depth < z0 + c
+    band_m: float = 0.20
+    #: readings farther than this are ignored (Kinect-class range for hands)
+    max_depth_m: float = 1.5
+    #: a depth step larger than this between 8-neighbours separates two objects (hand / body)
+    jump_mm: float = 25.0
+    #: smallest metric area of the object holding the hand (m^2); smaller blobs are specks
+    min_area_m2: float = 0.002
+    #: the palm is searched among pixels within this depth of the nearest hand reading
+    palm_band_m: float = 0.15
+    #: plausible radius of the largest inscribed palm circle (m), for a hand of scale 1
+    palm_radius_m: tuple[float, float] = (0.018, 0.065)
+    #: the hand region keeps pixels within this 3D distance of the palm centre (m, scale 1)
+    hand_radius_m: float = 0.17
+    #: thick pixels (distance to the contour > this share of the palm radius) outside the palm
+    #: circle mark the forearm's side
+    forearm_thickness: float = 0.5
+    #: holes (no reading or background) enclosed by the hand and smaller than this share of
+    #: its area are filled before the palm search (dropouts along curled fingers)
+    max_hole: float = 0.05
+    #: at most this many objects (nearest first) are examined as hand candidates
+    max_candidates: int = 4
+    #: a finger is thinner than this share of the palm radius; an object is hand-like when its
+    #: thin parts around the palm cover at least min_fingers palm-disk areas
+    finger_width: float = 0.4
+    min_fingers: float = 0.25
+    #: objects less than this much farther than the nearest one compete on hand-likeness (mm)
+    rival_depth_mm: float = 60.0
+    #: mean unit direction of the finger pixels above this: the fingers point one clear way
+    finger_dir_strength: float = 0.5
+    #: the cut line is the palm circle's tangent, moved out by this share of the radius
+    cut_offset: float = 0.3
+    #: Kalman-predicted local search: keep the local maximum unless the global one is larger
+    #: than this factor times it, and search within this many palm radii of the prediction
+    local_ratio: float = 1.7
+    local_radius: float = 2.0
+    #: other distance-transform peaks this wide (share of the widest) are palm candidates too
+    peak_ratio: float = 0.6
+    #: score bonus of the candidate at the Kalman prediction (scores are finger areas, 0..1)
+    tracked_bonus: float = 0.3
+    #: the palm centre of the model is this far behind the palm's visible skin (m)
+    palm_half_thickness_m: float = 0.013
+    #: Kalman filter noise (pixels)
+    kalman_process_px: float = 3.0
+    kalman_measure_px: float = 2.0
+
+
+@dataclass(frozen=True)
+class ParseConfig:
+    """Hand parsing (paper section 6)."""
+
+    #: ICP iterations and points used for the coarse alignment
+    icp_iterations: int = 6
+    icp_points: int = 600
+    #: ICP pairs farther apart than this are ignored (m)
+    icp_max_pair_m: float = 0.03
+    #: palm criterion 2: |depth - reference depth| within this (mm)
+    palm_depth_mm: float = 15.0
+    #: palm criterion 3: geodesic distance from the palm centre within this (m)
+    palm_geodesic_m: float = 0.055
+    #: graph edges between 8-neighbours closer than this in 3D (m)
+    edge_max_m: float = 0.01
+    #: feature lines: contour polygon tolerance (px) and shortest edge kept (px)
+    line_epsilon_px: float = 1.5
+    line_min_px: float = 6.0
+    #: a line's sign is only defined within its span extended by this share of its length
+    line_span_margin: float = 0.25
+    #: eq. (6) lambda
+    df_lambda: float = 0.5
+    #: exemplar spiral search: depth agreement with the reference (mm), search radius (px)
+    exemplar_depth_mm: float = 20.0
+    exemplar_radius_px: int = 30
+    #: "ours": 3D distance likelihood to the reference part (sigma, m)
+    nn_sigma_m: float = 0.006
+    #: reference rendering resolution divisor (1 = full resolution)
+    reference_downscale: int = 1
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    detect: DetectConfig = field(default_factory=DetectConfig)
+    parse: ParseConfig = field(default_factory=ParseConfig)
