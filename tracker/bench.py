@@ -59,7 +59,117 @@ def print_render(res: dict) -> None:
     print("  target: < 15 ms median for depth + labels (issue 2)")
 
 
-BENCHES = {"render": (bench_render, print_render)}
+# the paper's Table 1 (labeling accuracy, %), sequences 1 to 6
+PAPER_TABLE1 = {"paper": [71.2, 81.5, 77.6, 79.5, 86.9, 67.6], "no-df": [70.2, 78.6, 77.1, 77.9, 86.3, 67.5]}
+
+
+def bench_parsing(frames: int | None = None, step: int = 1, sequences=None,
+                  pictures: str | None = None, progress=None) -> dict:
+    """Detection + parsing over the six sequences, clean and noisy (paper section 6, Table 1).
+
+    The reference pose of frame k is the ground truth of frame k - 1 (the paper's phi^(k-1)).
+    Every frame is detected (the Kalman filter needs them all); every ``step``-th is parsed.
+    """
+    from .detect import HandDetector
+    from .model import HandModel
+    from .parse import MODES, HandParser, labeling_accuracy
+    from .render import Renderer
+    from .synth import BACKGROUND_MM, SEQUENCES, KinectNoise, sequence_poses
+
+    K = Intrinsics.kinect_qvga()
+    model = HandModel()
+    sequences = list(sequences or SEQUENCES)
+    rows, examples = [], []
+    with Renderer(K, model, background_mm=BACKGROUND_MM) as scene:
+        parser = HandParser(K, model)
+        for noise in ("kinect", "none"):
+            for name in sequences:
+                poses = sequence_poses(name)[:frames]
+                rng = np.random.default_rng(1)
+                det = HandDetector(K)
+                acc = {m: [] for m in MODES}
+                found, ms = [], {"detect": [], "parse": [], **{f"classify_{m}": [] for m in MODES}}
+                it = range(1, len(poses))
+                for i in (progress(it, f"{name} ({noise})") if progress else it):
+                    truth = scene.render(poses[i], with_points=False)
+                    depth = KinectNoise().apply(truth.depth_mm, rng) if noise == "kinect" else truth.depth_mm
+                    t = time.perf_counter()
+                    d = det.detect(depth)
+                    t_det = (time.perf_counter() - t) * 1e3
+                    ms["detect"].append(t_det)
+                    ok = d.found and np.linalg.norm(d.palm_center - poses[i].palm_center) < 0.03
+                    found.append(ok)
+                    if i % step:
+                        continue
+                    if not d.found:
+                        for m in MODES:
+                            acc[m].append(0.0)
+                        continue
+                    t = time.perf_counter()
+                    ctx = parser.prepare(d, poses[i - 1])
+                    ms["parse"].append((time.perf_counter() - t) * 1e3)
+                    results = {}
+                    for m in MODES:
+                        results[m] = parser.classify(ctx, m)
+                        acc[m].append(labeling_accuracy(results[m].labels, truth.labels, depth))
+                        ms[f"classify_{m}"].append(ctx.timing[f"classify_{m}"])
+                    if pictures and noise == "kinect" and i == (len(poses) * 2) // 5 // step * step:
+                        examples.append((name, i, depth, truth.labels, results))
+                row = {"sequence": name, "noise": noise, "frames": len(acc["paper"]),
+                       "accuracy": {m: 100.0 * float(np.mean(a)) for m, a in acc.items()},
+                       "detection_rate": 100.0 * float(np.mean(found)),
+                       "ms": {k: float(np.median(v)) for k, v in ms.items() if v}}
+                row["ms"]["detect+parse (paper)"] = row["ms"]["detect"] + row["ms"]["parse"] + \
+                    row["ms"]["classify_paper"]
+                rows.append(row)
+        parser.close()
+    if pictures:
+        _parsing_pictures(Path(pictures), examples)
+    return {"benchmark": "parsing", "machine": _machine(), "step": step, "rows": rows,
+            "paper_table1": PAPER_TABLE1, "sequences": sequences}
+
+
+def _parsing_pictures(folder: Path, examples) -> None:
+    from . import viz
+
+    folder.mkdir(parents=True, exist_ok=True)
+    tiles = []
+    for name, i, depth, truth, results in examples:
+        row = [viz.caption(viz.depth_image(depth), f"{name} {i}: depth (noisy)"),
+               viz.caption(viz.label_image(truth), "truth")]
+        for m, p in results.items():
+            row.append(viz.caption(viz.label_image(p.labels), f"{m}"))
+        viz.save_png(folder / f"parsing_{name}.png", np.hstack(row))
+        tiles += row
+    if tiles:
+        viz.save_png(folder / "parsing_examples.png", viz.grid(tiles, columns=5))
+
+
+def print_parsing(res: dict) -> None:
+    seqs = res["sequences"]
+    from .synth import SEQUENCES
+
+    idx = [SEQUENCES.index(s) for s in seqs]
+    print(f"parsing benchmark: labeling accuracy (%) with the previous frame's true pose as "
+          f"reference, every {res['step']}. frame")
+    head = f"  {'':<24}" + "".join(f"{s[:13]:>14}" for s in seqs)
+    print(head)
+    for noise in ("kinect", "none"):
+        rows = [r for r in res["rows"] if r["noise"] == noise]
+        for m, label in (("paper", "with D_F (eq. 5)"), ("no-df", "without D_F"),
+                         ("ours", "ours (3D part distance)")):
+            print(f"  {label + (' noisy' if noise == 'kinect' else ' clean'):<24}" +
+                  "".join(f"{r['accuracy'][m]:>14.1f}" for r in rows))
+        print(f"  {'detection rate ' + noise:<24}" + "".join(f"{r['detection_rate']:>14.1f}" for r in rows))
+    for m, label in (("paper", "paper, with D_F"), ("no-df", "paper, without D_F")):
+        print(f"  {'Table 1 ' + label:<24}" + "".join(f"{res['paper_table1'][m][i]:>14.1f}" for i in idx))
+    noisy = [r for r in res["rows"] if r["noise"] == "kinect"]
+    keys = ["detect", "parse", "classify_paper", "classify_no-df", "classify_ours", "detect+parse (paper)"]
+    print("  median ms per frame (noisy): " + ", ".join(
+        f"{k} {np.median([r['ms'][k] for r in noisy]):.1f}" for k in keys))
+
+
+BENCHES = {"render": (bench_render, print_render), "parsing": (bench_parsing, print_parsing)}
 
 
 def run(name: str, json_path: str | None = None, **kw) -> dict:

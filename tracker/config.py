@@ -66,14 +66,16 @@ class ParseConfig:
     """Hand parsing (paper section 6)."""
 
     #: ICP iterations and points used for the coarse alignment
-    icp_iterations: int = 6
-    icp_points: int = 600
+    icp_iterations: int = 4
+    icp_points: int = 300
+    #: every n-th observed point is an ICP target
+    icp_target_stride: int = 2
     #: ICP pairs farther apart than this are ignored (m)
     icp_max_pair_m: float = 0.03
     #: palm criterion 2: |depth - reference depth| within this (mm)
     palm_depth_mm: float = 15.0
     #: palm criterion 3: geodesic distance from the palm centre within this (m)
-    palm_geodesic_m: float = 0.055
+    palm_geodesic_m: float = 0.1
     #: graph edges between 8-neighbours closer than this in 3D (m)
     edge_max_m: float = 0.01
     #: feature lines: contour polygon tolerance (px) and shortest edge kept (px)
@@ -82,12 +84,14 @@ class ParseConfig:
     #: a line's sign is only defined within its span extended by this share of its length
     line_span_margin: float = 0.25
     #: eq. (6) lambda
-    df_lambda: float = 0.5
+    df_lambda: float = 0.1
     #: exemplar spiral search: depth agreement with the reference (mm), search radius (px)
     exemplar_depth_mm: float = 20.0
     exemplar_radius_px: int = 30
+    #: the exemplar must also carry the class's label in F_L^ref (beyond the paper)
+    exemplar_same_label: bool = True
     #: "ours": 3D distance likelihood to the reference part (sigma, m)
-    nn_sigma_m: float = 0.006
+    nn_sigma_m: float = 0.004
     #: reference rendering resolution divisor (1 = full resolution)
     reference_downscale: int = 1
 

@@ -315,7 +315,8 @@ class HandDetector:
         keep &= np.linalg.norm(pts - palm_surface, axis=1) < cfg.hand_radius_m * self.scale
         region = np.zeros(obj.shape, np.uint8)
         region[hv[keep], hu[keep]] = 1
-        _, lab = cv2.connectedComponents(region, connectivity=8)
+        # connected through gaps of a pixel or two (no-reading seams along the hand's own steps)
+        _, lab = cv2.connectedComponents(cv2.dilate(region, np.ones((3, 3), np.uint8)), connectivity=8)
         if lab[pv, pu] == 0:
             return Detection(False, "palm centre fell outside the hand region", z0_mm=z0)
         inside = (lab[hv, hu] == lab[pv, pu])
@@ -353,7 +354,7 @@ class HandDetector:
         if front.any():
             _, lab = cv2.connectedComponents(front.astype(np.uint8), connectivity=8)
             for _ in range(3):
-                near = cv2.dilate(obj.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+                near = cv2.dilate(obj.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
                 touch = np.unique(lab[near & front])
                 touch = touch[touch > 0]
                 if not touch.size:
@@ -361,13 +362,19 @@ class HandDetector:
                 joined = np.isin(lab, touch)
                 obj |= joined
                 front &= ~joined
-        # give back the step pixels on the object's side of a depth step
-        ring = step & vb & (cv2.dilate(obj.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0) & ~obj
-        if ring.any():
-            of = obj.astype(np.float32)
-            num = cv2.boxFilter(db * of, -1, (3, 3), normalize=False)
-            cnt = cv2.boxFilter(of, -1, (3, 3), normalize=False)
-            obj |= ring & (np.abs(db - num / np.maximum(cnt, 1e-6)) < cfg.jump_mm)
+        # give back the step pixels on the object's side of a depth step: those with an
+        # object neighbour at about their depth
+        hh, ww = obj.shape
+        for _ in range(2):      # steep sides make step bands two pixels wide
+            ring = step & vb & (cv2.dilate(obj.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0) & ~obj
+            if not ring.any():
+                break
+            pad = np.pad(np.where(obj, db, np.inf).astype(np.float32), 1, constant_values=np.inf)
+            close = np.zeros(obj.shape, bool)
+            for dv in (-1, 0, 1):
+                for du in (-1, 0, 1):
+                    close |= np.abs(pad[1 + dv:1 + dv + hh, 1 + du:1 + du + ww] - db) < cfg.jump_mm
+            obj |= ring & close
         return box, obj
 
     def _choose(self, objects, palms, prediction) -> int | None:

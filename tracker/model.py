@@ -366,6 +366,7 @@ class HandModel:
             offsets = np.cumsum([0] + sizes[:-1])
             self._skin = Skin(
                 vertices=np.vstack([p.mesh.vertices for p in self.pieces]),
+                normals=np.vstack([p.mesh.vertex_normals for p in self.pieces]),
                 faces=np.vstack([p.mesh.faces + o for p, o in zip(self.pieces, offsets)]),
                 bone=np.concatenate([np.full(n, p.bone) for p, n in zip(self.pieces, sizes)]),
                 label=np.concatenate([np.full(n, p.label, np.uint8) for p, n in zip(self.pieces, sizes)]),
@@ -390,6 +391,7 @@ class Skin:
     """The skin as flat arrays, vertices in their bone's frame."""
 
     vertices: np.ndarray  # (N, 3)
+    normals: np.ndarray   # (N, 3) outward unit normals
     faces: np.ndarray     # (F, 3)
     bone: np.ndarray      # (N,) bone index of each vertex
     label: np.ndarray     # (N,) part label of each vertex

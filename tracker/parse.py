@@ -1,0 +1,323 @@
+"""Spatial-temporal hand parsing (paper section 6): a part label for every hand pixel.
+
+At frame k the model at the previous pose phi^(k-1) is coarsely aligned to the observed cloud
+F_V by ICP, and rendered to the reference depth F_D^ref and labels F_L^ref. The palm is found
+first by three criteria (reference label, depth agreement, geodesic distance from the palm
+centre); every other pixel gets the finger label that maximizes the naive Bayes posterior of
+eq. (5): the prior and a 2D Gaussian position likelihood from F_L^ref, times the metric
+exponential of eq. (6) on the sign vectors D_F(p) to the finger-edge lines A_F (eqs. 3, 4).
+
+Modes: ``"paper"`` (eq. 5 with D_F), ``"no-df"`` (eq. 5 without D_F, Table 1's second row) and
+``"ours"``: all six parts compete at once, with a likelihood of each pixel's 3D distance to the
+aligned model's surface of that part in place of the position prior's guesswork (see README).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .camera import Intrinsics, backproject, project
+from .config import ParseConfig
+from .detect import Detection
+from .graph import pixel_graph
+from .model import LABELS, HandModel, Pose, euler_to_matrix, matrix_to_euler
+from .render import Renderer, Rendering
+
+MODES = ("paper", "no-df", "ours")
+PALM = LABELS["palm"]
+FINGER_LABELS = np.array([LABELS[f] for f in ("thumb", "index", "middle", "ring", "pinky")])
+
+
+@dataclass
+class ParseContext:
+    """Everything the classifiers share for one frame (computed once, used by every mode)."""
+
+    det: Detection
+    pose: Pose                 # the reference pose after ICP
+    reference: Rendering       # F_D^ref, F_L^ref of the aligned model
+    palm: np.ndarray           # (N,) bool, palm by the three criteria, over det.pixels
+    geodesic: np.ndarray       # (N,) geodesic distance from the palm centre (m)
+    lines: np.ndarray          # (M, 4) feature lines (u0, v0, u1, v1)
+    signs: np.ndarray          # (N, M) int8, D_F of every hand pixel (eq. 3)
+    timing: dict = field(default_factory=dict)
+
+
+@dataclass
+class Parsing:
+    labels: np.ndarray         # (H, W) uint8 part labels of U_H, 0 elsewhere
+    context: ParseContext
+    exemplars: dict            # label -> pixel index of the exemplar p_i
+
+
+# --------------------------------------------------------------------------- ICP
+
+def kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation R and translation t minimizing sum |R src + t - dst|^2."""
+    cs, cd = src.mean(0), dst.mean(0)
+    U, _, Vt = np.linalg.svd((src - cs).T @ (dst - cd))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    return R, cd - R @ cs
+
+
+def icp(src: np.ndarray, tree: cKDTree, dst: np.ndarray, iterations: int, max_pair: float):
+    """Point-to-point ICP (Besl & McKay 1992) of ``src`` onto the points of ``tree``."""
+    R, t = np.eye(3), np.zeros(3)
+    for _ in range(iterations):
+        moved = src @ R.T + t
+        dist, idx = tree.query(moved, distance_upper_bound=max_pair)
+        ok = np.isfinite(dist)
+        if ok.sum() < 10:
+            break
+        dR, dt = kabsch(moved[ok], dst[idx[ok]])
+        R, t = dR @ R, dR @ t + dt
+        if np.linalg.norm(dt) < 1e-4 and np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)) < 1e-3:
+            break
+    return R, t
+
+
+# --------------------------------------------------------------------------- feature lines
+
+def feature_lines(mask: np.ndarray, det: Detection, cfg: ParseConfig) -> np.ndarray:
+    """A_F: the straight pieces of the hand contour along the fingers (paper section 6).
+
+    The contour polygon's edges longer than ``line_min_px`` whose middle lies outside the palm
+    circle and before the forearm cut; they follow the fingers' sides.
+    """
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return np.zeros((0, 4))
+    poly = cv2.approxPolyDP(max(contours, key=len), cfg.line_epsilon_px, True)[:, 0, :].astype(float)
+    seg = np.hstack([poly, np.roll(poly, -1, axis=0)])
+    mid = (seg[:, :2] + seg[:, 2:]) / 2 - det.palm_px
+    keep = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1]) >= cfg.line_min_px
+    keep &= np.hypot(mid[:, 0], mid[:, 1]) > det.palm_radius_px
+    if det.forearm_dir is not None:
+        keep &= mid @ det.forearm_dir < det.palm_radius_px
+    return seg[keep]
+
+
+def sign_vectors(pixels_uv: np.ndarray, lines: np.ndarray, margin: float) -> np.ndarray:
+    """D_F(p) of eq. (3): the side of each feature line every pixel lies on (+1 / -1).
+
+    The sign of the signed distance to a segment is defined where the pixel projects onto the
+    segment (its span widened by ``margin`` of its length); elsewhere it is 0.
+    """
+    if len(lines) == 0:
+        return np.zeros((len(pixels_uv), 0), np.int8)
+    a, b = lines[:, :2], lines[:, 2:]
+    ab = b - a                                                   # (M, 2)
+    ap = pixels_uv[:, None, :] - a[None]                         # (N, M, 2)
+    t = (ap * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-9)
+    cross = ab[None, :, 0] * ap[..., 1] - ab[None, :, 1] * ap[..., 0]
+    s = np.sign(cross).astype(np.int8)
+    s[(t < -margin) | (t > 1 + margin)] = 0
+    return s
+
+
+# --------------------------------------------------------------------------- the parser
+
+class HandParser:
+    """Labels the pixels of a detected hand given the previous pose (paper section 6).
+
+    Parameters
+    ----------
+    intrinsics : Intrinsics
+    model : HandModel
+    config : ParseConfig
+    """
+
+    def __init__(self, intrinsics: Intrinsics, model: HandModel, config: ParseConfig = ParseConfig()):
+        self.K = intrinsics
+        self.model = model
+        self.cfg = config
+        s = config.reference_downscale
+        self._ref_K = intrinsics if s == 1 else intrinsics.scaled(intrinsics.width // s, intrinsics.height // s)
+        self.renderer = Renderer(self._ref_K, model)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    # ---- shared part
+    def prepare(self, det: Detection, ref_pose: Pose) -> ParseContext:
+        """ICP, reference rendering, palm criteria and feature lines for one frame."""
+        cfg, K = self.cfg, self.K
+        timing = {}
+        t0 = time.perf_counter()
+        pose = self._align(det, ref_pose)
+        t1 = time.perf_counter()
+        ref = self._reference(pose)
+        t2 = time.perf_counter()
+        v, u = det.pixels.T
+        # palm: (1) reference label, (2) depth agreement, (3) geodesic distance from the centre
+        pts_img = np.zeros(det.mask.shape + (3,))
+        pts_img[v, u] = det.points
+        graph = pixel_graph(det.mask, pts_img, cfg.edge_max_m)
+        src = graph.nearest_vertex(det.palm_px)
+        geo = graph.geodesic(src, limit=2.0 * cfg.palm_geodesic_m * self.model.shape.scale)
+        dz = np.abs(det.depth_mm[v, u] - ref.depth_mm[v, u])
+        palm = (ref.labels[v, u] == PALM) & (dz < cfg.palm_depth_mm) & \
+            (geo < cfg.palm_geodesic_m * self.model.shape.scale)
+        t3 = time.perf_counter()
+        lines = feature_lines(det.mask, det, cfg)
+        signs = np.zeros((len(u), len(lines)), np.int8)
+        signs[~palm] = sign_vectors(np.stack([u[~palm], v[~palm]], 1).astype(np.float32),
+                                    lines.astype(np.float32), cfg.line_span_margin)
+        t4 = time.perf_counter()
+        timing.update(icp=(t1 - t0) * 1e3, reference=(t2 - t1) * 1e3, palm=(t3 - t2) * 1e3,
+                      lines=(t4 - t3) * 1e3)
+        return ParseContext(det=det, pose=pose, reference=ref, palm=palm, geodesic=geo,
+                            lines=lines, signs=signs, timing=timing)
+
+    def _reference(self, pose: Pose) -> Rendering:
+        """F_D^ref and F_L^ref at the camera's resolution (rendered smaller if configured)."""
+        r = self.renderer.render(pose, with_points=False)
+        s = self.cfg.reference_downscale
+        if s == 1:
+            return r
+        size = (self.K.width, self.K.height)
+        return Rendering(depth_mm=cv2.resize(r.depth_mm, size, interpolation=cv2.INTER_NEAREST),
+                         labels=cv2.resize(r.labels, size, interpolation=cv2.INTER_NEAREST),
+                         points=r.points, pixels=r.pixels)
+
+    def _align(self, det: Detection, ref_pose: Pose) -> Pose:
+        """Coarse ICP of the model's camera-facing skin at ``ref_pose`` onto F_V."""
+        cfg = self.cfg
+        sk = self.model.skin
+        kin = self.model.forward(ref_pose)
+        B = kin.bones[sk.bone]
+        verts = np.einsum("nij,nj->ni", B[:, :3, :3], sk.vertices) + B[:, :3, 3]
+        normals = np.einsum("nij,nj->ni", B[:, :3, :3], sk.normals)
+        facing = ((normals * -verts).sum(1) > 0) & (sk.label != LABELS["forearm"])
+        src = verts[facing]
+        if len(src) > cfg.icp_points:
+            src = src[np.linspace(0, len(src) - 1, cfg.icp_points).astype(int)]
+        dst = det.points[::cfg.icp_target_stride]
+        if len(dst) < 20 or len(src) < 20:
+            return ref_pose.copy()
+        R, t = icp(src, cKDTree(dst), dst, cfg.icp_iterations, cfg.icp_max_pair_m)
+        out = ref_pose.copy()
+        out.rotation = matrix_to_euler(R @ euler_to_matrix(*ref_pose.rotation))
+        out.palm_center = R @ ref_pose.palm_center + t
+        return out
+
+    # ---- classification
+    def classify(self, ctx: ParseContext, mode: str = "paper") -> Parsing:
+        """Labels of every hand pixel by ``mode`` (one of :data:`MODES`)."""
+        if mode not in MODES:
+            raise ValueError(f"unknown parsing mode {mode!r}; choose one of {', '.join(MODES)}")
+        t0 = time.perf_counter()
+        det, ref, cfg = ctx.det, ctx.reference, self.cfg
+        v, u = det.pixels.T
+        uv = np.stack([u, v], 1).astype(float)
+        if mode == "ours":
+            lab, exemplars = self._classify_ours(ctx, uv), {}
+        else:
+            lab, exemplars = self._classify_paper(ctx, uv, use_df=(mode == "paper"))
+        labels = np.zeros(det.mask.shape, np.uint8)
+        labels[v, u] = lab
+        ctx.timing[f"classify_{mode}"] = (time.perf_counter() - t0) * 1e3
+        return Parsing(labels=labels, context=ctx, exemplars=exemplars)
+
+    def _gaussians(self, ref: Rendering, classes: np.ndarray):
+        """Prior, mean and covariance of each class's pixel coordinates in F_L^ref."""
+        rv, ru = np.nonzero(np.isin(ref.labels, classes))
+        rl = ref.labels[rv, ru]
+        stats = {}
+        total = len(rl)
+        for c in classes:
+            sel = rl == c
+            if sel.sum() < 3:
+                continue
+            xy = np.stack([ru[sel], rv[sel]], 1).astype(float)
+            cov = np.cov(xy.T) + np.eye(2) * 1.0            # one-pixel floor: never singular
+            stats[int(c)] = (sel.sum() / total, xy.mean(0), cov)
+        return stats
+
+    @staticmethod
+    def _log_gauss(uv: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+        inv = np.linalg.inv(cov)
+        x = uv - mean
+        return -0.5 * np.einsum("ni,ij,nj->n", x, inv, x) - 0.5 * np.log(np.linalg.det(cov))
+
+    def _classify_paper(self, ctx: ParseContext, uv: np.ndarray, use_df: bool):
+        """Eq. (5) over the five fingers for the pixels not identified as palm."""
+        cfg, det, ref = self.cfg, ctx.det, ctx.reference
+        lab = np.full(len(uv), PALM, np.uint8)
+        rest = ~ctx.palm
+        stats = self._gaussians(ref, FINGER_LABELS)
+        if not stats or not rest.any():
+            return lab, {}
+        classes = np.array(sorted(stats))
+        score = np.empty((rest.sum(), len(classes)))
+        exemplars = {}
+        v, u = det.pixels[rest].T
+        dz_ok = np.abs(det.depth_mm[v, u] - ref.depth_mm[v, u]) < cfg.exemplar_depth_mm
+        ref_lab = ref.labels[v, u]
+        for k, c in enumerate(classes):
+            prior, mean, cov = stats[c]
+            score[:, k] = np.log(prior) + self._log_gauss(uv[rest], mean, cov)     # eq. (5)
+            if use_df and ctx.signs.shape[1]:
+                # exemplar: spiral search from the class's centre of gravity for the nearest
+                # pixel whose depth agrees with the reference
+                r = np.hypot(*(uv[rest] - mean).T)
+                cand = np.flatnonzero(dz_ok & (r < cfg.exemplar_radius_px) &
+                                      ((ref_lab == c) | (not cfg.exemplar_same_label)))
+                if cand.size:
+                    e = cand[np.argmin(r[cand])]
+                    exemplars[int(c)] = int(np.flatnonzero(rest)[e])
+                    dist_f = np.abs(ctx.signs[rest] - ctx.signs[rest][e]).sum(1)       # eq. (4)
+                    score[:, k] += -cfg.df_lambda * dist_f                              # eq. (6)
+        lab[rest] = classes[np.argmax(score, axis=1)]
+        return lab, exemplars
+
+    def _classify_ours(self, ctx: ParseContext, uv: np.ndarray) -> np.ndarray:
+        """Eq. (5) without D_F, plus the 3D distance of each pixel to each part's surface.
+
+        The aligned reference renders each part where the model is; a pixel far (in 3D) from
+        every visible point of a part is unlikely to belong to it. This separates fingers that
+        touch side by side or cross in the image, where 2D position alone is ambiguous. The
+        palm pixels that fail the paper's criteria compete with the fingers here too.
+        """
+        cfg, det, ref = self.cfg, ctx.det, ctx.reference
+        lab = np.full(len(uv), PALM, np.uint8)
+        rest = ~ctx.palm
+        classes = np.array([PALM, *FINGER_LABELS])
+        stats = self._gaussians(ref, classes)
+        if not stats or not rest.any():
+            return lab
+        rv, ru = np.nonzero(np.isin(ref.labels, classes))
+        ref_pts = backproject(ru, rv, ref.depth_mm[rv, ru] * 1e-3, self.K)
+        ref_lab = ref.labels[rv, ru]
+        present = np.array(sorted(stats))
+        score = np.empty((rest.sum(), len(present)))
+        d_max = 4.0 * cfg.nn_sigma_m
+        pts = det.points[rest]
+        for k, c in enumerate(present):
+            prior, mean, cov = stats[c]
+            dist, _ = cKDTree(ref_pts[ref_lab == c]).query(pts, distance_upper_bound=d_max)
+            dist = np.minimum(dist, d_max)
+            score[:, k] = np.log(prior) + self._log_gauss(uv[rest], mean, cov) \
+                - 0.5 * (dist / cfg.nn_sigma_m) ** 2
+        lab[rest] = present[np.argmax(score, axis=1)]
+        return lab
+
+    def parse(self, det: Detection, ref_pose: Pose, mode: str = "paper") -> Parsing:
+        """Detect-to-labels in one call (see :meth:`prepare` and :meth:`classify`)."""
+        return self.classify(self.prepare(det, ref_pose), mode)
+
+
+def labeling_accuracy(pred: np.ndarray, truth: np.ndarray, depth_mm: np.ndarray) -> float:
+    """Share of true hand pixels (palm and fingers) with a reading that got the right label.
+
+    A pixel left out of the detected hand (label 0) counts as wrong.
+    """
+    hand = (truth >= 1) & (truth <= 6) & (depth_mm > 0)
+    if not hand.any():
+        return float("nan")
+    return float((pred[hand] == truth[hand]).mean())
