@@ -70,9 +70,45 @@ def sequences_picture(out: Path) -> None:
     viz.save_png(out, viz.grid(tiles, columns=6))
 
 
+def sr305_detection_picture(out: Path) -> None:
+    """The detector on the 8 real SR305 frames: hand region, palm circle, forearm cut."""
+    import cv2
+
+    from tracker.detect import detect
+    from tracker.io import RecordingReader
+
+    rec = RecordingReader(ROOT.parent / "shared" / "data" / "sr305-open-hand")
+    tiles = []
+    for i in range(len(rec)):
+        d = rec.depth_mm(i)
+        det = detect(d, rec.intrinsics)
+        img = np.ascontiguousarray(viz.depth_image(d, span_mm=350))
+        if det.found:
+            rest = det.object_mask & ~det.mask
+            img[rest] = (img[rest] * 0.35).astype(np.uint8)
+            contours, _ = cv2.findContours(det.mask.astype(np.uint8), cv2.RETR_EXTERNAL,
+                                           cv2.CHAIN_APPROX_NONE)
+            cv2.drawContours(img, contours, -1, (255, 255, 255), 2, cv2.LINE_AA)
+            c = tuple(int(round(x)) for x in det.palm_px)
+            cv2.circle(img, c, int(det.palm_radius_px), (40, 220, 40), 2, cv2.LINE_AA)
+            cv2.circle(img, c, 3, (40, 220, 40), -1)
+            if det.forearm_dir is not None:
+                f = det.forearm_dir
+                p = det.palm_px + f * det.palm_radius_px * 1.3
+                n = np.array([-f[1], f[0]]) * det.palm_radius_px * 1.4
+                a, b = (tuple(int(x) for x in p + s * n) for s in (-1, 1))
+                cv2.line(img, a, b, (255, 0, 255), 2, cv2.LINE_AA)
+            text = f"frame {i}: palm r = {det.palm_radius_m * 1e3:.0f} mm at {det.palm_surface[2] * -1e3:.0f} mm"
+        else:
+            text = f"frame {i}: no hand ({det.reason})"
+        tiles.append(viz.caption(cv2.resize(img, (480, 360), interpolation=cv2.INTER_AREA), text))
+    viz.save_png(out, viz.grid(tiles, columns=4))
+
+
 if __name__ == "__main__":
     docs = ROOT / "docs"
     docs.mkdir(exist_ok=True)
     hand_model_picture(docs / "hand_model.png")
     sequences_picture(docs / "synthetic_sequences.png")
-    print("wrote docs/hand_model.png and docs/synthetic_sequences.png")
+    sr305_detection_picture(docs / "sr305_detection.png")
+    print("wrote docs/hand_model.png, docs/synthetic_sequences.png, docs/sr305_detection.png")

@@ -88,7 +88,7 @@ def bench_parsing(frames: int | None = None, step: int = 1, sequences=None,
                 rng = np.random.default_rng(1)
                 det = HandDetector(K)
                 acc = {m: [] for m in MODES}
-                found, ms = [], {"detect": [], "parse": [], **{f"classify_{m}": [] for m in MODES}}
+                found, palm_err, ms = [], [], {"detect": [], "parse": [], **{f"classify_{m}": [] for m in MODES}}
                 it = range(1, len(poses))
                 for i in (progress(it, f"{name} ({noise})") if progress else it):
                     truth = scene.render(poses[i], with_points=False)
@@ -97,8 +97,14 @@ def bench_parsing(frames: int | None = None, step: int = 1, sequences=None,
                     d = det.detect(depth)
                     t_det = (time.perf_counter() - t) * 1e3
                     ms["detect"].append(t_det)
-                    ok = d.found and np.linalg.norm(d.palm_center - poses[i].palm_center) < 0.03
+                    # detected: found, and the hand region is the hand (covers 80 % of its
+                    # pixels with a reading, and 80 % of the region is hand or forearm)
+                    hand = (truth.labels >= 1) & (truth.labels <= 6) & (depth > 0)
+                    ok = d.found and (d.mask & hand).sum() >= 0.8 * hand.sum() and \
+                        (d.mask & (truth.labels > 0)).sum() >= 0.8 * d.mask.sum()
                     found.append(ok)
+                    if d.found:
+                        palm_err.append(np.linalg.norm(d.palm_center - poses[i].palm_center) * 1e3)
                     if i % step:
                         continue
                     if not d.found:
@@ -118,6 +124,8 @@ def bench_parsing(frames: int | None = None, step: int = 1, sequences=None,
                 row = {"sequence": name, "noise": noise, "frames": len(acc["paper"]),
                        "accuracy": {m: 100.0 * float(np.mean(a)) for m, a in acc.items()},
                        "detection_rate": 100.0 * float(np.mean(found)),
+                       "palm_error_mm": {"median": float(np.median(palm_err)) if palm_err else None,
+                                         "p90": float(np.percentile(palm_err, 90)) if palm_err else None},
                        "ms": {k: float(np.median(v)) for k, v in ms.items() if v}}
                 row["ms"]["detect+parse (paper)"] = row["ms"]["detect"] + row["ms"]["parse"] + \
                     row["ms"]["classify_paper"]
@@ -156,13 +164,13 @@ def print_parsing(res: dict) -> None:
     print(head)
     for noise in ("kinect", "none"):
         rows = [r for r in res["rows"] if r["noise"] == noise]
-        for m, label in (("paper", "with D_F (eq. 5)"), ("no-df", "without D_F"),
-                         ("ours", "ours (3D part distance)")):
-            print(f"  {label + (' noisy' if noise == 'kinect' else ' clean'):<24}" +
+        for m, label in (("paper", "with D_F"), ("no-df", "without D_F"), ("ours", "ours")):
+            print(f"  {label + (', noisy' if noise == 'kinect' else ', clean'):<24}" +
                   "".join(f"{r['accuracy'][m]:>14.1f}" for r in rows))
-        print(f"  {'detection rate ' + noise:<24}" + "".join(f"{r['detection_rate']:>14.1f}" for r in rows))
-    for m, label in (("paper", "paper, with D_F"), ("no-df", "paper, without D_F")):
-        print(f"  {'Table 1 ' + label:<24}" + "".join(f"{res['paper_table1'][m][i]:>14.1f}" for i in idx))
+        print(f"  {'hand detected %':<24}" + "".join(f"{r['detection_rate']:>14.1f}" for r in rows))
+        print(f"  {'palm error mm (median)':<24}" + "".join(f"{r['palm_error_mm']['median']:>14.1f}" for r in rows))
+    for m, label in (("paper", "with D_F"), ("no-df", "without D_F")):
+        print(f"  {'Table 1, ' + label:<24}" + "".join(f"{res['paper_table1'][m][i]:>14.1f}" for i in idx))
     noisy = [r for r in res["rows"] if r["noise"] == "kinect"]
     keys = ["detect", "parse", "classify_paper", "classify_no-df", "classify_ours", "detect+parse (paper)"]
     print("  median ms per frame (noisy): " + ", ".join(

@@ -56,6 +56,8 @@ class DetectConfig:
     tracked_bonus: float = 0.3
     #: the palm centre of the model is this far behind the palm's visible skin (m)
     palm_half_thickness_m: float = 0.013
+    #: when tracking, the first search is a window this many hand radii around the prediction
+    window_reach: float = 1.0
     #: Kalman filter noise (pixels)
     kalman_process_px: float = 3.0
     kalman_measure_px: float = 2.0

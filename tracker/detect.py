@@ -118,13 +118,48 @@ class HandDetector:
             raise ValueError(f"depth frame is {d.shape[1]} x {d.shape[0]}, the camera is "
                              f"{K.width} x {K.height}")
         prediction = self._kalman_predict()
-        det = self._detect(d, prediction)
+        det = Detection(False)
+        if prediction is not None and self._last_depth > 0:
+            # search locally first: a window around the predicted palm, a hand's reach wide
+            det = self._detect_window(d, prediction)
+        if not det.found:
+            det = self._detect(d, prediction)
         if det.found:
             self._kalman_correct(det.palm_px)
             self._last_radius = det.palm_radius_px
             self._last_depth = float(-det.palm_surface[2] * 1e3)
         else:
             self.reset()
+        return det
+
+    def _detect_window(self, d: np.ndarray, prediction: np.ndarray) -> Detection:
+        """:meth:`_detect` inside a window around ``prediction``, in full-frame coordinates."""
+        K, H, W = self.K, d.shape[0], d.shape[1]
+        r = int(self.cfg.window_reach * self.cfg.hand_radius_m * self.scale * K.fx /
+                (self._last_depth * 1e-3))
+        u, v = int(round(prediction[0])), int(round(prediction[1]))
+        box = (slice(max(0, v - r), min(H, v + r + 1)), slice(max(0, u - r), min(W, u + r + 1)))
+        oy, ox = box[0].start, box[1].start
+        if box[0].stop - oy < 8 or box[1].stop - ox < 8:
+            return Detection(False, "prediction outside the image")
+        self.K = Intrinsics(K.fx, K.fy, K.cx - ox, K.cy - oy, box[1].stop - ox, box[0].stop - oy)
+        try:
+            det = self._detect(np.ascontiguousarray(d[box]), prediction - [ox, oy])
+        finally:
+            self.K = K
+        if not det.found:
+            return det
+        # a hand cut by the window (not by the image) is only partly seen: search the frame
+        m = det.mask
+        edges = [(m[0], oy > 0), (m[-1], box[0].stop < H), (m[:, 0], ox > 0), (m[:, -1], box[1].stop < W)]
+        if any(inner and line.any() for line, inner in edges):
+            return Detection(False, "hand leaves the search window")
+        for name in ("mask", "depth_mm", "object_mask"):
+            full = np.zeros((H, W), getattr(det, name).dtype)
+            full[box] = getattr(det, name)
+            setattr(det, name, full)
+        det.palm_px = det.palm_px + [ox, oy]
+        det.pixels = det.pixels + [oy, ox]
         return det
 
     def _objects(self, d: np.ndarray, valid: np.ndarray) -> tuple[list, float, str]:

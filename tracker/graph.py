@@ -48,31 +48,24 @@ def pixel_graph(mask: np.ndarray, points_image: np.ndarray, tau: float) -> Pixel
     """Graph over the pixels of ``mask`` with 3D positions ``points_image`` (H, W, 3).
 
     An edge joins 8-neighbours both in the mask whose 3D distance is under ``tau`` (m).
+    Work is over the hand's pixels only (a neighbour lookup per offset), not the whole frame.
     """
     H, W = mask.shape
-    index = np.full((H, W), -1, np.int64)
+    index = np.full((H + 2, W + 2), -1, np.int64)        # one-pixel border of -1
     v, u = np.nonzero(mask)
-    index[v, u] = np.arange(v.size)
-    if v.size == 0:
-        return PixelGraph(np.zeros((0, 2), int), np.zeros((0, 3)), index, *(np.zeros(0, int),) * 2,
-                          np.zeros(0))
-    # work inside the mask's bounding box: the hand covers a small part of the frame
-    box = (slice(v.min(), v.max() + 1), slice(u.min(), u.max() + 1))
-    full_index, mask, points_image = index, mask[box], points_image[box]
-    index = full_index[box]
-    h, w = mask.shape
+    n = v.size
+    index[v + 1, u + 1] = np.arange(n)
+    pts = points_image[v, u]
     I, J, L = [], [], []
     for dv, du in _HALF_8:
-        a = (slice(0, h - dv), slice(max(0, -du), w - max(0, du)))
-        b = (slice(dv, h), slice(max(0, du), w - max(0, -du)))
-        both = mask[a] & mask[b]
-        ia, ib = index[a][both], index[b][both]
+        nb = index[v + 1 + dv, u + 1 + du]
+        ok = nb >= 0
+        ia, ib = np.flatnonzero(ok), nb[ok]
         # + 1 micron: a zero-length edge would vanish from the sparse matrix
-        dist = np.linalg.norm(points_image[a][both] - points_image[b][both], axis=1) + 1e-6
-        ok = dist < tau
-        I.append(ia[ok])
-        J.append(ib[ok])
-        L.append(dist[ok])
-    return PixelGraph(pixels=np.stack([v, u], 1), points=points_image[v - box[0].start, u - box[1].start],
-                      index=full_index,
+        dist = np.linalg.norm(pts[ia] - pts[ib], axis=1) + 1e-6
+        keep = dist < tau
+        I.append(ia[keep])
+        J.append(ib[keep])
+        L.append(dist[keep])
+    return PixelGraph(pixels=np.stack([v, u], 1), points=pts, index=index[1:-1, 1:-1],
                       i=np.concatenate(I), j=np.concatenate(J), length=np.concatenate(L))

@@ -159,7 +159,7 @@ class HandParser:
         pts_img[v, u] = det.points
         graph = pixel_graph(det.mask, pts_img, cfg.edge_max_m)
         src = graph.nearest_vertex(det.palm_px)
-        geo = graph.geodesic(src, limit=2.0 * cfg.palm_geodesic_m * self.model.shape.scale)
+        geo = graph.geodesic(src, limit=cfg.palm_geodesic_m * self.model.shape.scale)
         dz = np.abs(det.depth_mm[v, u] - ref.depth_mm[v, u])
         palm = (ref.labels[v, u] == PALM) & (dz < cfg.palm_depth_mm) & \
             (geo < cfg.palm_geodesic_m * self.model.shape.scale)

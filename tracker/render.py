@@ -133,10 +133,21 @@ class Renderer:
 
     def _pose_nodes(self, pose: Pose) -> None:
         verts = self.model.posed_vertices(pose).astype(np.float32)
+        prim = self._hand_node.mesh.primitives[0] if self._hand_node is not None else None
+        if prim is not None and prim._vaid is not None and self._gl is not None:
+            # Update the uploaded vertex buffer in place (positions then colours, interleaved,
+            # as pyrender lays it out) instead of building and uploading a new mesh each frame.
+            self._interleaved[:, :3] = verts
+            self._gl._platform.make_current()
+            _GL.glBindBuffer(_GL.GL_ARRAY_BUFFER, prim._buffers[0])
+            _GL.glBufferSubData(_GL.GL_ARRAY_BUFFER, 0, self._interleaved.nbytes, self._interleaved)
+            _GL.glBindBuffer(_GL.GL_ARRAY_BUFFER, 0)
+            return
         prim = pyrender.Primitive(positions=verts, indices=self._faces, color_0=self._colors)
         if self._hand_node is not None:
             self.scene.remove_node(self._hand_node)  # pyrender frees its buffers at the next render
         self._hand_node = self.scene.add(pyrender.Mesh([prim]))
+        self._interleaved = np.ascontiguousarray(np.hstack([verts, self._colors]), dtype=np.float32)
 
     # ---- rendering
     def render(self, pose: Pose, with_points: bool = True) -> Rendering:
