@@ -61,7 +61,7 @@ def test_parsing_accuracy_and_shape(K, frames):
         for m in MODES:
             p = parser.classify(ctx, m)
             assert np.all(p.labels[~d.mask] == 0)
-            assert np.all((p.labels[d.mask] >= 1) & (p.labels[d.mask] <= 6))
+            assert np.all((p.labels[d.mask] >= 1) & (p.labels[d.mask] <= 7))
             acc[m].append(labeling_accuracy(p.labels, truth, depth))
     parser.close()
     # the paper's Table 1 gives 71.2 % on the grasp sequence

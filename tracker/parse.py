@@ -41,6 +41,7 @@ class ParseContext:
     pose: Pose                 # the reference pose after ICP
     reference: Rendering       # F_D^ref, F_L^ref of the aligned model
     palm: np.ndarray           # (N,) bool, palm by the three criteria, over det.pixels
+    forearm: np.ndarray        # (N,) bool, wrist pixels before the cut (reference forearm)
     geodesic: np.ndarray       # (N,) geodesic distance from the palm centre (m)
     lines: np.ndarray          # (M, 4) feature lines (u0, v0, u1, v1)
     signs: np.ndarray          # (N, M) int8, D_F of every hand pixel (eq. 3)
@@ -49,7 +50,7 @@ class ParseContext:
 
 @dataclass
 class Parsing:
-    labels: np.ndarray         # (H, W) uint8 part labels of U_H, 0 elsewhere
+    labels: np.ndarray         # (H, W) uint8 part labels of U_H (1..7), 0 elsewhere
     context: ParseContext
     exemplars: dict            # label -> pixel index of the exemplar p_i
 
@@ -163,6 +164,9 @@ class HandParser:
         dz = np.abs(det.depth_mm[v, u] - ref.depth_mm[v, u])
         palm = (ref.labels[v, u] == PALM) & (dz < cfg.palm_depth_mm) & \
             (geo < cfg.palm_geodesic_m * self.model.shape.scale)
+        # beyond the paper: the bit of wrist left before the forearm cut, where the reference
+        # shows forearm at the same depth, is forearm (not a finger) in every mode
+        forearm = (ref.labels[v, u] == LABELS["forearm"]) & (dz < cfg.palm_depth_mm) & ~palm
         t3 = time.perf_counter()
         lines = feature_lines(det.mask, det, cfg)
         signs = np.zeros((len(u), len(lines)), np.int8)
@@ -171,7 +175,7 @@ class HandParser:
         t4 = time.perf_counter()
         timing.update(icp=(t1 - t0) * 1e3, reference=(t2 - t1) * 1e3, palm=(t3 - t2) * 1e3,
                       lines=(t4 - t3) * 1e3)
-        return ParseContext(det=det, pose=pose, reference=ref, palm=palm, geodesic=geo,
+        return ParseContext(det=det, pose=pose, reference=ref, palm=palm, forearm=forearm, geodesic=geo,
                             lines=lines, signs=signs, timing=timing)
 
     def _reference(self, pose: Pose) -> Rendering:
@@ -219,6 +223,7 @@ class HandParser:
             lab, exemplars = self._classify_ours(ctx, uv), {}
         else:
             lab, exemplars = self._classify_paper(ctx, uv, use_df=(mode == "paper"))
+        lab = np.where(ctx.forearm, LABELS["forearm"], lab).astype(np.uint8)
         labels = np.zeros(det.mask.shape, np.uint8)
         labels[v, u] = lab
         ctx.timing[f"classify_{mode}"] = (time.perf_counter() - t0) * 1e3
