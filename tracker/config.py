@@ -68,10 +68,10 @@ class ParseConfig:
     """Hand parsing (paper section 6)."""
 
     #: ICP iterations and points used for the coarse alignment
-    icp_iterations: int = 4
-    icp_points: int = 300
+    icp_iterations: int = 3
+    icp_points: int = 200
     #: every n-th observed point is an ICP target
-    icp_target_stride: int = 2
+    icp_target_stride: int = 3
     #: ICP pairs farther apart than this are ignored (m)
     icp_max_pair_m: float = 0.03
     #: palm criterion 2: |depth - reference depth| within this (mm)

@@ -42,7 +42,8 @@ class ParseContext:
     reference: Rendering       # F_D^ref, F_L^ref of the aligned model
     palm: np.ndarray           # (N,) bool, palm by the three criteria, over det.pixels
     forearm: np.ndarray        # (N,) bool, wrist pixels before the cut (reference forearm)
-    geodesic: np.ndarray       # (N,) geodesic distance from the palm centre (m)
+    geodesic: np.ndarray       # (N,) geodesic distance from the palm centre over the palm
+                               # candidates (m; inf elsewhere)
     lines: np.ndarray          # (M, 4) feature lines (u0, v0, u1, v1)
     signs: np.ndarray          # (N, M) int8, D_F of every hand pixel (eq. 3)
     timing: dict = field(default_factory=dict)
@@ -111,12 +112,12 @@ def sign_vectors(pixels_uv: np.ndarray, lines: np.ndarray, margin: float) -> np.
     """
     if len(lines) == 0:
         return np.zeros((len(pixels_uv), 0), np.int8)
-    a, b = lines[:, :2], lines[:, 2:]
-    ab = b - a                                                   # (M, 2)
-    ap = pixels_uv[:, None, :] - a[None]                         # (N, M, 2)
-    t = (ap * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-9)
-    cross = ab[None, :, 0] * ap[..., 1] - ab[None, :, 1] * ap[..., 0]
-    s = np.sign(cross).astype(np.int8)
+    px, py = pixels_uv[:, :1], pixels_uv[:, 1:]                  # (N, 1)
+    ax, ay = lines[None, :, 0], lines[None, :, 1]                # (1, M)
+    bx, by = lines[None, :, 2] - ax, lines[None, :, 3] - ay      # segment vectors
+    apx, apy = px - ax, py - ay                                  # (N, M)
+    t = (apx * bx + apy * by) / np.maximum(bx * bx + by * by, 1e-9)
+    s = np.sign(bx * apy - by * apx).astype(np.int8)
     s[(t < -margin) | (t > 1 + margin)] = 0
     return s
 
@@ -150,20 +151,27 @@ class HandParser:
         cfg, K = self.cfg, self.K
         timing = {}
         t0 = time.perf_counter()
-        pose = self._align(det, ref_pose)
+        pose, verts = self._align(det, ref_pose)
         t1 = time.perf_counter()
-        ref = self._reference(pose)
+        ref = self._reference(verts)
         t2 = time.perf_counter()
         v, u = det.pixels.T
         # palm: (1) reference label, (2) depth agreement, (3) geodesic distance from the centre
-        pts_img = np.zeros(det.mask.shape + (3,))
-        pts_img[v, u] = det.points
-        graph = pixel_graph(det.mask, pts_img, cfg.edge_max_m)
-        src = graph.nearest_vertex(det.palm_px)
-        geo = graph.geodesic(src, limit=cfg.palm_geodesic_m * self.model.shape.scale)
         dz = np.abs(det.depth_mm[v, u] - ref.depth_mm[v, u])
-        palm = (ref.labels[v, u] == PALM) & (dz < cfg.palm_depth_mm) & \
-            (geo < cfg.palm_geodesic_m * self.model.shape.scale)
+        cand = (ref.labels[v, u] == PALM) & (dz < cfg.palm_depth_mm)          # criteria 1, 2
+        # criterion 3 on the graph of the candidates (the geodesic from the palm centre to a
+        # palm pixel runs over the palm; paths through the fingers are longer anyway)
+        geo = np.full(len(v), np.inf)
+        if cand.any():
+            pts_img = np.zeros(det.mask.shape + (3,))
+            pts_img[v[cand], u[cand]] = det.points[cand]
+            cmask = np.zeros(det.mask.shape, bool)
+            cmask[v[cand], u[cand]] = True
+            graph = pixel_graph(cmask, pts_img, cfg.edge_max_m)
+            g = graph.geodesic(graph.nearest_vertex(det.palm_px),
+                               limit=cfg.palm_geodesic_m * self.model.shape.scale)
+            geo[cand] = g[graph.index[v[cand], u[cand]]]
+        palm = cand & (geo < cfg.palm_geodesic_m * self.model.shape.scale)
         # beyond the paper: the bit of wrist left before the forearm cut, where the reference
         # shows forearm at the same depth, is forearm (not a finger) in every mode
         forearm = (ref.labels[v, u] == LABELS["forearm"]) & (dz < cfg.palm_depth_mm) & ~palm
@@ -178,9 +186,9 @@ class HandParser:
         return ParseContext(det=det, pose=pose, reference=ref, palm=palm, forearm=forearm, geodesic=geo,
                             lines=lines, signs=signs, timing=timing)
 
-    def _reference(self, pose: Pose) -> Rendering:
-        """F_D^ref and F_L^ref at the camera's resolution (rendered smaller if configured)."""
-        r = self.renderer.render(pose, with_points=False)
+    def _reference(self, verts: np.ndarray) -> Rendering:
+        """F_D^ref and F_L^ref of the aligned skin ``verts`` at the camera's resolution."""
+        r = self.renderer.render(None, with_points=False, vertices=verts)
         s = self.cfg.reference_downscale
         if s == 1:
             return r
@@ -189,12 +197,14 @@ class HandParser:
                          labels=cv2.resize(r.labels, size, interpolation=cv2.INTER_NEAREST),
                          points=r.points, pixels=r.pixels)
 
-    def _align(self, det: Detection, ref_pose: Pose) -> Pose:
-        """Coarse ICP of the model's camera-facing skin at ``ref_pose`` onto F_V."""
+    def _align(self, det: Detection, ref_pose: Pose) -> tuple[Pose, np.ndarray]:
+        """Coarse ICP of the model's camera-facing skin at ``ref_pose`` onto F_V.
+
+        Returns the aligned pose and the aligned skin vertices (ready to render).
+        """
         cfg = self.cfg
         sk = self.model.skin
-        kin = self.model.forward(ref_pose)
-        B = kin.bones[sk.bone]
+        B = self.model.forward(ref_pose).bones[sk.bone]
         verts = np.einsum("nij,nj->ni", B[:, :3, :3], sk.vertices) + B[:, :3, 3]
         normals = np.einsum("nij,nj->ni", B[:, :3, :3], sk.normals)
         facing = ((normals * -verts).sum(1) > 0) & (sk.label != LABELS["forearm"])
@@ -203,12 +213,12 @@ class HandParser:
             src = src[np.linspace(0, len(src) - 1, cfg.icp_points).astype(int)]
         dst = det.points[::cfg.icp_target_stride]
         if len(dst) < 20 or len(src) < 20:
-            return ref_pose.copy()
+            return ref_pose.copy(), verts
         R, t = icp(src, cKDTree(dst), dst, cfg.icp_iterations, cfg.icp_max_pair_m)
         out = ref_pose.copy()
         out.rotation = matrix_to_euler(R @ euler_to_matrix(*ref_pose.rotation))
         out.palm_center = R @ ref_pose.palm_center + t
-        return out
+        return out, verts @ R.T + t
 
     # ---- classification
     def classify(self, ctx: ParseContext, mode: str = "paper") -> Parsing:
@@ -264,20 +274,31 @@ class HandParser:
         v, u = det.pixels[rest].T
         dz_ok = np.abs(det.depth_mm[v, u] - ref.depth_mm[v, u]) < cfg.exemplar_depth_mm
         ref_lab = ref.labels[v, u]
+        uv_rest = uv[rest]
+        chosen = []                                   # (class column, exemplar row)
         for k, c in enumerate(classes):
             prior, mean, cov = stats[c]
-            score[:, k] = np.log(prior) + self._log_gauss(uv[rest], mean, cov)     # eq. (5)
+            score[:, k] = np.log(prior) + self._log_gauss(uv_rest, mean, cov)      # eq. (5)
             if use_df and ctx.signs.shape[1]:
                 # exemplar: spiral search from the class's centre of gravity for the nearest
                 # pixel whose depth agrees with the reference
-                r = np.hypot(*(uv[rest] - mean).T)
+                r = np.hypot(uv_rest[:, 0] - mean[0], uv_rest[:, 1] - mean[1])
                 cand = np.flatnonzero(dz_ok & (r < cfg.exemplar_radius_px) &
                                       ((ref_lab == c) | (not cfg.exemplar_same_label)))
                 if cand.size:
-                    e = cand[np.argmin(r[cand])]
+                    e = int(cand[np.argmin(r[cand])])
                     exemplars[int(c)] = int(np.flatnonzero(rest)[e])
-                    dist_f = np.abs(ctx.signs[rest] - ctx.signs[rest][e]).sum(1)       # eq. (4)
-                    score[:, k] += -cfg.df_lambda * dist_f                              # eq. (6)
+                    chosen.append((k, e))
+        if chosen:
+            # eq. (4) for all exemplars at once. With P = [d > 0] and N = [d < 0],
+            # |d_p - d_q| = (P_p xor P_q) + (N_p xor N_q), a sum of matrix products.
+            s = ctx.signs[rest]
+            P, N = (s > 0).astype(np.float32), (s < 0).astype(np.float32)
+            cols, rows = zip(*chosen)
+            Pe, Ne = P[list(rows)].T, N[list(rows)].T                 # (M, n_exemplars)
+            dist_f = (P.sum(1) + N.sum(1))[:, None] + (Pe.sum(0) + Ne.sum(0))[None] \
+                - 2.0 * (P @ Pe + N @ Ne)
+            score[:, list(cols)] += -cfg.df_lambda * dist_f                        # eq. (6)
         lab[rest] = classes[np.argmax(score, axis=1)]
         return lab, exemplars
 

@@ -131,8 +131,10 @@ class Renderer:
             mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=[0.0, 0.0, 0.0, 1.0])
             self.scene.add(pyrender.Mesh.from_trimesh(wall, material=mat, smooth=False))
 
-    def _pose_nodes(self, pose: Pose) -> None:
-        verts = self.model.posed_vertices(pose).astype(np.float32)
+    def _pose_nodes(self, pose: Pose | None, verts: np.ndarray | None = None) -> None:
+        if verts is None:
+            verts = self.model.posed_vertices(pose)
+        verts = np.asarray(verts, np.float32)
         prim = self._hand_node.mesh.primitives[0] if self._hand_node is not None else None
         if prim is not None and prim._vaid is not None and self._gl is not None:
             # Update the uploaded vertex buffer in place (positions then colours, interleaved,
@@ -150,9 +152,14 @@ class Renderer:
         self._interleaved = np.ascontiguousarray(np.hstack([verts, self._colors]), dtype=np.float32)
 
     # ---- rendering
-    def render(self, pose: Pose, with_points: bool = True) -> Rendering:
-        """Depth (mm), labels and point cloud of ``pose``."""
-        self._pose_nodes(pose)
+    def render(self, pose: Pose | None, with_points: bool = True,
+               vertices: np.ndarray | None = None) -> Rendering:
+        """Depth (mm), labels and point cloud of ``pose``.
+
+        ``vertices`` (the model's posed skin, camera frame) may be given instead of a pose,
+        when the caller already has them.
+        """
+        self._pose_nodes(pose, vertices)
         flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.SKIP_CULL_FACES
         color, depth = self._gl.render(self.scene, flags=flags)
         labels = ((color[..., 0].astype(np.uint16) + LABEL_STEP // 2) // LABEL_STEP).astype(np.uint8)
