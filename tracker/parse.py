@@ -239,19 +239,23 @@ class HandParser:
         ctx.timing[f"classify_{mode}"] = (time.perf_counter() - t0) * 1e3
         return Parsing(labels=labels, context=ctx, exemplars=exemplars)
 
-    def _gaussians(self, ref: Rendering, classes: np.ndarray):
-        """Prior, mean and covariance of each class's pixel coordinates in F_L^ref."""
-        rv, ru = np.nonzero(np.isin(ref.labels, classes))
+    @staticmethod
+    def _gaussians(ref: Rendering, classes: np.ndarray):
+        """Prior, mean and covariance of each class's pixel coordinates in F_L^ref (eq. 5)."""
+        rv, ru = np.nonzero(ref.labels)
         rl = ref.labels[rv, ru]
+        n = np.bincount(rl, minlength=8).astype(float)
+        su, sv = np.bincount(rl, ru, 8), np.bincount(rl, rv, 8)
+        suu, svv, suv = np.bincount(rl, ru * ru, 8), np.bincount(rl, rv * rv, 8), np.bincount(rl, ru * rv, 8)
+        total = n[classes].sum()
         stats = {}
-        total = len(rl)
         for c in classes:
-            sel = rl == c
-            if sel.sum() < 3:
+            if n[c] < 3:
                 continue
-            xy = np.stack([ru[sel], rv[sel]], 1).astype(float)
-            cov = np.cov(xy.T) + np.eye(2) * 1.0            # one-pixel floor: never singular
-            stats[int(c)] = (sel.sum() / total, xy.mean(0), cov)
+            mu = np.array([su[c], sv[c]]) / n[c]
+            cov = np.array([[suu[c], suv[c]], [suv[c], svv[c]]]) / n[c] - np.outer(mu, mu)
+            cov = cov * n[c] / (n[c] - 1) + np.eye(2)        # unbiased; one-pixel floor
+            stats[int(c)] = (n[c] / total, mu, cov)
         return stats
 
     @staticmethod
