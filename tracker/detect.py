@@ -162,10 +162,11 @@ class HandDetector:
         det.pixels = det.pixels + [oy, ox]
         return det
 
-    def _objects(self, d: np.ndarray, valid: np.ndarray) -> tuple[list, float, str]:
+    def _objects(self, d: np.ndarray, valid: np.ndarray) -> tuple[list, float, str, np.ndarray]:
         """Objects in the foreground band of eq. (2), nearest first, specks rejected.
 
         Each object is ``(box, mask)``: a bounding box (two slices) and its mask inside it.
+        Also returns z0, the reason when there is none, and the depth-step mask.
 
         z0 is the nearest reading of an object of at least ``min_area_m2``, so a few noisy near
         pixels cannot move the band; objects are split where the depth steps by ``jump_mm``.
@@ -199,9 +200,8 @@ class HandDetector:
                 box = (slice(max(0, y - 2), min(h, y + bh + 2)), slice(max(0, x - 2), min(w, x + bw + 2)))
                 found.append((float(d[box][lab[box] == k].min()), k, box))
             objects = [(box, lab[box] == k) for _, k, box in sorted(found)[:cfg.max_candidates]]
-            self._step = step
-            return objects, z0, ""
-        return [], 0.0, "no object large enough to be a hand (only specks)"
+            return objects, z0, "", step
+        return [], 0.0, "no object large enough to be a hand (only specks)", step
 
     def _palm(self, d_full: np.ndarray, box, obj: np.ndarray, prediction: np.ndarray | None) -> dict:
         """Largest inscribed circle of the object's part near the hand, and hand-likeness.
@@ -302,12 +302,12 @@ class HandDetector:
         valid = (d > 0) & (d < cfg.max_depth_m * 1e3)
         if valid.sum() < 20:
             return Detection(False, "no depth readings within range")
-        objects, z0, why = self._objects(d, valid)
+        objects, z0, why, step = self._objects(d, valid)
         if not objects:
             return Detection(False, why)
         # the hand: the object holding the predicted palm, else the nearest hand-like object,
         # else the nearest object with a plausible palm
-        objects = [self._grow(d, valid, c) for c in objects]
+        objects = [self._grow(d, valid, step, c) for c in objects]
         palms = [self._palm(d, box, obj, prediction) for box, obj in objects]
         choice = self._choose(objects, palms, prediction)
         if choice is None:
@@ -369,7 +369,7 @@ class HandDetector:
                          depth_mm=depth_hand, points=pts[inside], pixels=np.stack([v, u], 1),
                          object_mask=object_mask, searched_locally=P["local"])
 
-    def _grow(self, d: np.ndarray, valid: np.ndarray, candidate):
+    def _grow(self, d: np.ndarray, valid: np.ndarray, step_full: np.ndarray, candidate):
         """A candidate's whole object: its step-split component, plus the parts split off by
         depth steps that lie within the palm band (curled fingers in front of the palm), plus
         the step pixels on its side. A body behind the hand is beyond the band and stays out.
@@ -384,7 +384,7 @@ class HandDetector:
         oy, ox = box[0].start, box[1].start
         obj = np.zeros((box[0].stop - oy, box[1].stop - ox), bool)
         obj[cbox[0].start - oy:cbox[0].stop - oy, cbox[1].start - ox:cbox[1].stop - ox] = cobj
-        db, step, vb = d[box], self._step[box], valid[box]
+        db, step, vb = d[box], step_full[box], valid[box]
         front = vb & ~step & (db < z0 + cfg.palm_band_m * 1e3) & ~obj
         if front.any():
             _, lab = cv2.connectedComponents(front.astype(np.uint8), connectivity=8)

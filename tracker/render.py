@@ -15,6 +15,7 @@ import sys
 from dataclasses import dataclass
 
 import numpy as np
+import trimesh
 
 from .camera import Intrinsics, depth_to_points
 from .model import HandModel, LABELS, Pose
@@ -124,14 +125,12 @@ class Renderer:
             d = self.background_mm / 1000.0
             K = self.intrinsics
             hw, hh = 0.6 * K.width * d / K.fx, 0.6 * K.height * d / K.fy
-            import trimesh
-
             wall = trimesh.Trimesh([[-hw, -hh, -d], [hw, -hh, -d], [hw, hh, -d], [-hw, hh, -d]],
                                    [[0, 1, 2], [0, 2, 3]], process=False)
             mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=[0.0, 0.0, 0.0, 1.0])
             self.scene.add(pyrender.Mesh.from_trimesh(wall, material=mat, smooth=False))
 
-    def _pose_nodes(self, pose: Pose | None, verts: np.ndarray | None = None) -> None:
+    def _upload_pose(self, pose: Pose | None, verts: np.ndarray | None = None) -> None:
         if verts is None:
             verts = self.model.posed_vertices(pose)
         verts = np.asarray(verts, np.float32)
@@ -159,7 +158,7 @@ class Renderer:
         ``vertices`` (the model's posed skin, camera frame) may be given instead of a pose,
         when the caller already has them.
         """
-        self._pose_nodes(pose, vertices)
+        self._upload_pose(pose, vertices)
         flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.SKIP_CULL_FACES
         color, depth = self._gl.render(self.scene, flags=flags)
         labels = ((color[..., 0].astype(np.uint16) + LABEL_STEP // 2) // LABEL_STEP).astype(np.uint8)
