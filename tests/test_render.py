@@ -97,3 +97,17 @@ def test_reuse_across_frames_and_resolutions(renderer):
 def test_backproject_matches_design_formula(K):
     x = backproject(np.array([200.0]), np.array([50.0]), np.array([0.7]), K)[0]
     assert np.allclose(x, [(200 - K.cx) * 0.7 / K.fx, -(50 - K.cy) * 0.7 / K.fy, -0.7])
+
+
+def test_dropped_renderer_does_not_break_others(K):
+    """A renderer garbage-collected without close() leaves the other renderers working."""
+    import gc
+
+    keep = Renderer(K)
+    r = Renderer(K)
+    r = Renderer(K)          # the first second one is dropped here
+    gc.collect()
+    assert (keep.render(Pose(palm_center=[0, 0, -0.5])).labels > 0).any()
+    assert (r.render(Pose(palm_center=[0, 0, -0.5])).labels > 0).any()
+    keep.close()
+    r.close()

@@ -203,6 +203,13 @@ class Renderer:
                 _delete_offscreen(gl)
                 setattr(self, name, None)
 
+    def __del__(self) -> None:
+        # pyrender's own finalizer would eglTerminate the display every renderer shares
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - never raise from a finalizer
+            pass
+
     def __enter__(self) -> "Renderer":
         return self
 
