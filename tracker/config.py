@@ -99,6 +99,33 @@ class ParseConfig:
 
 
 @dataclass(frozen=True)
+class FingertipConfig:
+    """3D fingertip localization (paper section 7)."""
+
+    #: graph edges between 8-neighbours closer than tau in 3D (m)
+    tau_m: float = 0.01
+    #: edge weight factor beta across two parts (1 inside a part)
+    beta_across: float = 10.0
+    #: K, the number of geodesic-extremum passes (K >= 5)
+    passes: int = 8
+    #: path reweighting: shortcut weight alpha1 * d_g, and f_s(d_g) = alpha2
+    alpha1: float = 0.3
+    alpha2: float = 0.3
+    #: pseudo-count added to every label of a path's label histogram (keeps KL finite)
+    label_smoothing: float = 0.5
+    #: eq. (7): weight of the Hausdorff distance (per metre) against the KL divergence
+    hausdorff_weight: float = 100.0
+    #: a fingertip is reported when its geodesic distance is at least min_reach and the last
+    #: tail_share of its path carries its finger's label at least min_label_share of the time
+    min_reach_m: float = 0.07
+    tail_share: float = 0.4
+    min_label_share: float = 0.6
+    #: geodesic distance of a stretched fingertip, for the confidence (m)
+    expected_reach_m: float = 0.12
+
+
+@dataclass(frozen=True)
 class TrackerConfig:
     detect: DetectConfig = field(default_factory=DetectConfig)
     parse: ParseConfig = field(default_factory=ParseConfig)
+    fingertips: FingertipConfig = field(default_factory=FingertipConfig)

@@ -1,0 +1,260 @@
+"""3D fingertip localization and labeling (paper section 7).
+
+A graph over the hand's point cloud F_V (8-neighbours closer than tau; weight beta * d with
+beta = 1 inside a part and 10 across parts, from the parsing labels) is made connected by
+joining every component to the palm centre's by its nearest vertices. Fingertip candidates are
+found one by one as geodesic extrema from the palm centre (Dijkstra); after each, the path to it
+is reweighted: a shortcut edge of weight alpha1 * d_g from the palm centre to the candidate, and
+the edges at each path point shrunk by a biquadratic f_s with f_s(0) = 1, f_s(d_g) = alpha2, so
+the next extremum lies on another finger. The K >= 5 candidates are clustered by a K-medoids in
+the metric of eq. (7), the KL divergence of the part labels along their paths plus the
+Hausdorff distance of the paths; each cluster's farthest candidate is a fingertip, named by the
+label that dominates its path.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import cKDTree
+
+from .config import FingertipConfig
+from .detect import Detection
+from .graph import pixel_graph
+from .model import FINGERS, LABELS
+
+_FINGER_OF_LABEL = {LABELS[f]: f for f in FINGERS}
+_N_LABELS = 8
+
+
+@dataclass
+class Candidate:
+    """One geodesic extremum with its shortest path from the palm centre."""
+
+    vertex: int
+    geodesic: float            # first-pass geodesic distance from the palm centre (m)
+    path: np.ndarray           # vertex ids from the palm centre to the candidate
+    labels: np.ndarray         # (8,) label distribution along the path (smoothed)
+
+
+@dataclass
+class Fingertip:
+    finger: str
+    position: np.ndarray       # (3,) m, camera frame
+    pixel: np.ndarray          # (2,) (u, v)
+    geodesic: float            # m
+    confidence: float          # 0..1
+    path: np.ndarray           # (n, 2) pixel (row, column) of the path from the palm centre
+
+
+@dataclass
+class FingertipResult:
+    tips: dict[str, Fingertip]
+    candidates: list[Candidate]
+    clusters: np.ndarray                 # cluster index of each candidate
+    pixels: np.ndarray                   # (N, 2) graph vertices (row, column)
+    timing: dict = field(default_factory=dict)
+
+    def positions(self) -> dict[str, list | None]:
+        return {f: (self.tips[f].position.tolist() if f in self.tips else None) for f in FINGERS}
+
+    def pixels_of_tips(self) -> dict[str, list | None]:
+        return {f: (self.tips[f].pixel.tolist() if f in self.tips else None) for f in FINGERS}
+
+
+def biquadratic_shrink(d: np.ndarray, d_max: float, alpha2: float) -> np.ndarray:
+    """f_s: 1 at d = 0, alpha2 at d = d_max, non-increasing, quartic in d/d_max."""
+    x = np.clip(d / max(d_max, 1e-9), 0.0, 1.0)
+    return 1.0 - (1.0 - alpha2) * x ** 4
+
+
+def kl_divergence(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """D_KL(p || q) for rows of distributions (smoothed, so finite)."""
+    return np.sum(p * np.log(p / q), axis=-1)
+
+
+def hausdorff(a: np.ndarray, b: np.ndarray, symmetric: bool = False) -> float:
+    """Hausdorff distance between paths ``a`` and ``b`` (m).
+
+    By default the smaller of the two directed distances: a path that runs along part of
+    another (a candidate found midway up a finger already taken) is at distance ~0 from it,
+    where the symmetric distance would be the length of the part it misses.
+    """
+    da, _ = cKDTree(b).query(a)
+    db, _ = cKDTree(a).query(b)
+    return float(max(da.max(), db.max()) if symmetric else min(da.max(), db.max()))
+
+
+def k_medoids(D: np.ndarray, k: int, iterations: int = 20) -> np.ndarray:
+    """Cluster index of each item for a dissimilarity matrix ``D`` (K-means in metric space).
+
+    Farthest-first initial medoids, then alternate assignment and medoid update.
+    """
+    n = len(D)
+    k = min(k, n)
+    medoids = [int(np.argmax(D.sum(1)))]
+    while len(medoids) < k:
+        medoids.append(int(np.argmax(D[:, medoids].min(1))))
+    for _ in range(iterations):
+        assign = np.argmin(D[:, medoids], axis=1)
+        new = []
+        for c in range(k):
+            members = np.flatnonzero(assign == c)
+            if members.size == 0:
+                new.append(medoids[c])
+                continue
+            new.append(int(members[np.argmin(D[np.ix_(members, members)].sum(1))]))
+        if new == medoids:
+            break
+        medoids = new
+    return np.argmin(D[:, medoids], axis=1)
+
+
+class FingertipDetector:
+    """Fingertips of a parsed hand (paper section 7).
+
+    Parameters
+    ----------
+    config : FingertipConfig
+    scale : float
+        Hand size factor; scales the lengths of the config.
+    """
+
+    def __init__(self, config: FingertipConfig = FingertipConfig(), scale: float = 1.0):
+        self.cfg = config
+        self.scale = scale
+
+    def detect(self, det: Detection, labels: np.ndarray, reweight: bool = True,
+               cluster: bool = True) -> FingertipResult:
+        """Fingertips from the detection ``det`` and the parsing ``labels`` (H, W).
+
+        ``reweight`` and ``cluster`` switch the paper's path reweighting and K-means off (for
+        the ablations of the benchmark): without clustering every candidate is named by its
+        path's label and the farthest per finger is kept.
+        """
+        cfg = self.cfg
+        t0 = time.perf_counter()
+        v, u = det.pixels.T
+        pts_img = np.zeros(det.mask.shape + (3,))
+        pts_img[v, u] = det.points
+        g = pixel_graph(det.mask, pts_img, cfg.tau_m * self.scale)
+        lab = labels[g.pixels[:, 0], g.pixels[:, 1]].astype(np.int64)
+        beta = np.where(lab[g.i] == lab[g.j], 1.0, cfg.beta_across)
+        I, J, W = g.i, g.j, g.length * beta
+        n = len(g.pixels)
+        src = g.nearest_vertex(det.palm_px)
+        I, J, W = self._connect(g.points, I, J, W, n, src)
+        t1 = time.perf_counter()
+        cands = self._candidates(g.points, I, J, W, n, src, lab, reweight)
+        t2 = time.perf_counter()
+        clusters, tips = self._select(cands, g, lab, cluster)
+        t3 = time.perf_counter()
+        timing = {"graph": (t1 - t0) * 1e3, "extrema": (t2 - t1) * 1e3, "select": (t3 - t2) * 1e3}
+        return FingertipResult(tips=tips, candidates=cands, clusters=clusters, pixels=g.pixels,
+                               timing=timing)
+
+    # ---- graph connectivity
+    @staticmethod
+    def _connect(points, I, J, W, n, src):
+        """Join every connected component to the palm centre's by its nearest vertices."""
+        m = sp.csr_matrix((W, (I, J)), shape=(n, n))
+        ncomp, comp = connected_components(m, directed=False)
+        if ncomp == 1:
+            return I, J, W
+        main = comp == comp[src]
+        tree = cKDTree(points[main])
+        main_ids = np.flatnonzero(main)
+        d, idx = tree.query(points[~main])
+        other_ids = np.flatnonzero(~main)
+        oc = comp[~main]
+        # per component, its vertex nearest to the main component
+        order = np.lexsort((d, oc))
+        first = order[np.r_[True, oc[order][1:] != oc[order][:-1]]]
+        add_i, add_j, add_w = other_ids[first], main_ids[idx[first]], d[first] + 1e-6
+        return np.r_[I, add_i], np.r_[J, add_j], np.r_[W, add_w]
+
+    # ---- geodesic extrema with path reweighting
+    def _candidates(self, points, I, J, W, n, src, lab, reweight: bool) -> list[Candidate]:
+        cfg = self.cfg
+        W = W.astype(np.float64).copy()
+        extra_i, extra_j, extra_w = [], [], []
+        cands: list[Candidate] = []
+        first_dist = None
+        for _ in range(cfg.passes):
+            m = sp.csr_matrix((np.r_[W, extra_w], (np.r_[I, extra_i], np.r_[J, extra_j])),
+                              shape=(n, n))
+            dist, pred = dijkstra(m, directed=False, indices=src, return_predecessors=True)
+            if first_dist is None:
+                first_dist = dist
+            score = np.where(np.isfinite(dist), dist, -1.0)
+            c = int(np.argmax(score))
+            if score[c] <= 0:
+                break
+            path = [c]
+            while path[-1] != src and pred[path[-1]] >= 0:
+                path.append(int(pred[path[-1]]))
+            path = np.array(path[::-1])
+            hist = np.bincount(lab[path], minlength=_N_LABELS).astype(float) + cfg.label_smoothing
+            cands.append(Candidate(vertex=c, geodesic=float(first_dist[c]), path=path,
+                                   labels=hist / hist.sum()))
+            d_g = dist[c]
+            extra_i.append(src)                                  # 1. the shortcut edge
+            extra_j.append(c)
+            if not reweight:    # the original method of [16]: a zero-cost edge, nothing else
+                extra_w.append(1e-9)
+                continue
+            extra_w.append(cfg.alpha1 * d_g)
+            fs = np.ones(n)                                      # 2. shrink along the path
+            fs[path] = biquadratic_shrink(dist[path], d_g, cfg.alpha2)
+            W *= np.minimum(fs[I], fs[J])
+        return cands
+
+    # ---- clustering and naming
+    def _select(self, cands: list[Candidate], g, g_lab: np.ndarray, cluster: bool):
+        """Name the candidates, drop those that end on no finger, cluster, keep the farthest."""
+        cfg = self.cfg
+        clusters = np.full(len(cands), -1)
+        named = []                         # (candidate index, finger, tail share)
+        for i, c in enumerate(cands):
+            finger_probs = c.labels[[LABELS[f] for f in FINGERS]]
+            name = FINGERS[int(np.argmax(finger_probs))]           # the label dominating the path
+            # the tip end of the path must be that finger: a curled finger's or the wrist's
+            # extremum ends on palm or forearm
+            tail = c.path[int(len(c.path) * (1 - cfg.tail_share)):]
+            share = float(np.mean(g_lab[tail] == LABELS[name])) if len(tail) else 0.0
+            if c.geodesic >= cfg.min_reach_m * self.scale and share >= cfg.min_label_share:
+                named.append((i, name, share))
+        if not named:
+            return clusters, {}
+        idx = [i for i, _, _ in named]
+        k = len(idx)
+        if cluster and k > 1:
+            P = np.stack([cands[i].labels for i in idx])
+            paths = [g.points[cands[i].path] for i in idx]
+            D = np.zeros((k, k))
+            for a in range(k):
+                for b in range(a + 1, k):
+                    kl = 0.5 * (kl_divergence(P[a], P[b]) + kl_divergence(P[b], P[a]))
+                    D[a, b] = D[b, a] = kl + cfg.hausdorff_weight * hausdorff(paths[a], paths[b])  # eq. (7)
+            clusters[idx] = k_medoids(D, min(len(FINGERS), k))
+        else:
+            clusters[idx] = np.arange(k)
+        tips: dict[str, Fingertip] = {}
+        info = {i: (name, share) for i, name, share in named}
+        for cl in np.unique(clusters[idx]):
+            members = [i for i in idx if clusters[i] == cl]
+            best = max(members, key=lambda i: cands[i].geodesic)   # the farthest of the cluster
+            c = cands[best]
+            name, share = info[best]
+            if name in tips and tips[name].geodesic >= c.geodesic:
+                continue
+            conf = float(share * np.clip(c.geodesic / (cfg.expected_reach_m * self.scale), 0, 1))
+            tips[name] = Fingertip(finger=name, position=g.points[c.vertex].copy(),
+                                   pixel=g.pixels[c.vertex][::-1].astype(float),
+                                   geodesic=c.geodesic, confidence=conf,
+                                   path=g.pixels[c.path])
+        return clusters, tips
