@@ -107,8 +107,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from . import bench
 
     kw = {"frames": args.frames} if args.frames else {}
-    if args.name == "parsing":
-        kw.update(step=args.step, sequences=args.sequence, pictures=args.pictures,
+    if args.name in ("parsing", "fingertips"):
+        if args.step:
+            kw["step"] = args.step
+        kw.update(sequences=args.sequence, pictures=args.pictures,
                   progress=lambda it, desc: _progress(desc)(it))
     bench.run(args.name, json_path=args.json, **kw)
     return 0
@@ -155,11 +157,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("bench", help="run a benchmark and print its table",
                        description="Speed and accuracy benchmarks; figures go in the README.")
-    s.add_argument("name", choices=("render", "parsing"), help="render: renderer speed at "
-                   "320 x 240; parsing: detection + hand parsing on the six sequences (Table 1)")
+    s.add_argument("name", choices=("render", "parsing", "fingertips"), help="render: renderer "
+                   "speed at 320 x 240; parsing: detection + hand parsing on the six sequences "
+                   "(Table 1); fingertips: fingertip localization with its ablations")
     s.add_argument("--frames", type=int, default=None,
                    help="frames per sequence (default: all; render: 300)")
-    s.add_argument("--step", type=int, default=1, help="parsing: evaluate every n-th frame")
+    s.add_argument("--step", type=int, default=None,
+                   help="evaluate every n-th frame (default: parsing 1, fingertips 3)")
     s.add_argument("--sequence", action="append", choices=SEQUENCES,
                    help="parsing: only this sequence (repeatable; default: all six)")
     s.add_argument("--pictures", metavar="DIR", help="parsing: save example pictures here")

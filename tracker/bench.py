@@ -177,7 +177,132 @@ def print_parsing(res: dict) -> None:
         f"{k} {np.median([r['ms'][k] for r in noisy]):.1f}" for k in keys))
 
 
-BENCHES = {"render": (bench_render, print_render), "parsing": (bench_parsing, print_parsing)}
+FT_VARIANTS = {"paper": {}, "no reweighting": {"reweight": False}, "no k-means": {"cluster": False}}
+
+
+def bench_fingertips(frames: int | None = None, step: int = 3, sequences=None,
+                     pictures: str | None = None, progress=None) -> dict:
+    """Fingertip localization (section 7) over the six sequences, clean and noisy.
+
+    Parsing uses the previous frame's true pose as reference (as in the parsing benchmark);
+    a visible true fingertip counts as found when a fingertip of the same name lies within
+    20 mm of it; every other reported fingertip is false. Variants switch off the path
+    reweighting (the original extrema of [16]) and the K-means (nearest-extremum naming).
+    """
+    from .camera import project
+    from .detect import HandDetector
+    from .fingertips import FingertipDetector
+    from .model import FINGERS, HandModel
+    from .parse import HandParser
+    from .render import Renderer
+    from .synth import BACKGROUND_MM, SEQUENCES, KinectNoise, fingertip_visibility, sequence_poses
+
+    K = Intrinsics.kinect_qvga()
+    model = HandModel()
+    sequences = list(sequences or SEQUENCES)
+    ftd = FingertipDetector(model=model)
+    rows, examples = [], []
+    with Renderer(K, model, background_mm=BACKGROUND_MM) as scene:
+        parser = HandParser(K, model)
+        for noise in ("kinect", "none"):
+            for name in sequences:
+                poses = sequence_poses(name)[:frames]
+                rng = np.random.default_rng(1)
+                det = HandDetector(K)
+                stats = {v: {"visible": 0, "found": 0, "false": 0, "err": [], "ms": []} for v in FT_VARIANTS}
+                n_frames = 0
+                it = range(1, len(poses))
+                for i in (progress(it, f"{name} ({noise})") if progress else it):
+                    truth = scene.render(poses[i], with_points=False)
+                    depth = KinectNoise().apply(truth.depth_mm, rng) if noise == "kinect" else truth.depth_mm
+                    d = det.detect(depth)
+                    if i % step:
+                        continue
+                    n_frames += 1
+                    tips = model.forward(poses[i]).fingertips
+                    vis = fingertip_visibility(project(tips, K), -tips[:, 2] * 1e3, truth)
+                    labels = parser.parse(d, poses[i - 1], "paper").labels if d.found else None
+                    for v, kw in FT_VARIANTS.items():
+                        st = stats[v]
+                        st["visible"] += int(vis.sum())
+                        if labels is None:
+                            continue
+                        t = time.perf_counter()
+                        res = ftd.detect(d, labels, **kw)
+                        st["ms"].append((time.perf_counter() - t) * 1e3)
+                        for k, f in enumerate(FINGERS):
+                            e = np.linalg.norm(res.tips[f].position - tips[k]) if f in res.tips else np.inf
+                            if vis[k] and e < 0.02:
+                                st["found"] += 1
+                                st["err"].append(e * 1e3)
+                            elif f in res.tips:
+                                st["false"] += 1
+                        if v == "paper" and pictures and noise == "kinect":
+                            found = sum(1 for k, f in enumerate(FINGERS) if vis[k] and f in res.tips
+                                        and np.linalg.norm(res.tips[f].position - tips[k]) < 0.02)
+                            examples.append((name, i, labels, res, project(tips, K), vis, found < vis.sum()))
+                row = {"sequence": name, "noise": noise, "frames": n_frames, "variants": {}}
+                for v, st in stats.items():
+                    row["variants"][v] = {
+                        "found_pct": 100.0 * st["found"] / max(st["visible"], 1),
+                        "error_mm": float(np.mean(st["err"])) if st["err"] else None,
+                        "false_per_frame": st["false"] / max(n_frames, 1),
+                        "ms": float(np.median(st["ms"])) if st["ms"] else None}
+                rows.append(row)
+        parser.close()
+    if pictures:
+        _fingertip_pictures(Path(pictures), examples)
+    return {"benchmark": "fingertips", "machine": _machine(), "step": step, "rows": rows,
+            "sequences": sequences}
+
+
+def _fingertip_pictures(folder: Path, examples) -> None:
+    import cv2
+
+    from . import viz
+    from .model import FINGERS
+
+    folder.mkdir(parents=True, exist_ok=True)
+
+    def tile(ex):
+        name, i, labels, res, px, vis, failed = ex
+        img = np.ascontiguousarray(viz.label_image(labels))
+        for f, t in res.tips.items():
+            for v, u in t.path:
+                img[v, u] = (0, 0, 0)
+        for k, f in enumerate(FINGERS):
+            if vis[k]:
+                cv2.drawMarker(img, tuple(int(x) for x in px[k]), (0, 0, 0), cv2.MARKER_CROSS, 7)
+        img = viz.draw_fingertips(img, res.pixels_of_tips(), radius=3)
+        return viz.caption(img, f"{name} {i}: {len(res.tips)} tips" + (" (miss)" if failed else ""))
+
+    by_seq = {}
+    for ex in examples:
+        by_seq.setdefault(ex[0], []).append(ex)
+    tiles = [tile(exs[len(exs) // 3]) for exs in by_seq.values()]
+    if tiles:
+        viz.save_png(folder / "fingertips_examples.png", viz.grid(tiles, columns=3))
+    for seq in ("grasp", "grasp-rotation"):
+        fails = [ex for ex in by_seq.get(seq, []) if ex[6]]
+        if fails:
+            pick = [fails[int(j)] for j in np.linspace(0, len(fails) - 1, min(8, len(fails)))]
+            viz.save_png(folder / f"fingertips_failures_{seq}.png", viz.grid([tile(e) for e in pick], columns=4))
+
+
+def print_fingertips(res: dict) -> None:
+    print(f"fingertip benchmark: visible true fingertips found with the right name within 20 mm, "
+          f"every {res['step']}. frame")
+    print(f"  {'sequence':<15}{'noise':<8}{'variant':<16}{'found %':>8}{'err mm':>8}{'false/fr':>9}{'ms':>7}")
+    for r in res["rows"]:
+        for v, s in r["variants"].items():
+            err = f"{s['error_mm']:.1f}" if s["error_mm"] is not None else "-"
+            ms = f"{s['ms']:.1f}" if s["ms"] is not None else "-"
+            print(f"  {r['sequence']:<15}{r['noise']:<8}{v:<16}{s['found_pct']:>8.1f}{err:>8}"
+                  f"{s['false_per_frame']:>9.2f}{ms:>7}")
+
+
+BENCHES = {"render": (bench_render, print_render), "parsing": (bench_parsing, print_parsing),
+           "fingertips": (bench_fingertips, print_fingertips)}
 
 
 def run(name: str, json_path: str | None = None, **kw) -> dict:

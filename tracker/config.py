@@ -120,6 +120,8 @@ class FingertipConfig:
     min_reach_m: float = 0.07
     tail_share: float = 0.4
     min_label_share: float = 0.6
+    #: the path's stretch on its finger must be at least this share of the finger's length
+    min_finger_share: float = 0.5
     #: geodesic distance of a stretched fingertip, for the confidence (m)
     expected_reach_m: float = 0.12
 

@@ -25,7 +25,7 @@ from scipy.spatial import cKDTree
 from .config import FingertipConfig
 from .detect import Detection
 from .graph import pixel_graph
-from .model import FINGERS, LABELS
+from .model import FINGERS, LABELS, HandModel, HandShape
 
 _FINGER_OF_LABEL = {LABELS[f]: f for f in FINGERS}
 _N_LABELS = 8
@@ -124,9 +124,12 @@ class FingertipDetector:
         Hand size factor; scales the lengths of the config.
     """
 
-    def __init__(self, config: FingertipConfig = FingertipConfig(), scale: float = 1.0):
+    def __init__(self, config: FingertipConfig = FingertipConfig(), scale: float = 1.0,
+                 model: HandModel | None = None):
         self.cfg = config
         self.scale = scale
+        model = model or HandModel(HandShape(scale=scale))
+        self.finger_lengths = {f: float(np.sum(model.lengths[f])) for f in FINGERS}
 
     def detect(self, det: Detection, labels: np.ndarray, reweight: bool = True,
                cluster: bool = True) -> FingertipResult:
@@ -226,7 +229,13 @@ class FingertipDetector:
             # extremum ends on palm or forearm
             tail = c.path[int(len(c.path) * (1 - cfg.tail_share)):]
             share = float(np.mean(g_lab[tail] == LABELS[name])) if len(tail) else 0.0
-            if c.geodesic >= cfg.min_reach_m * self.scale and share >= cfg.min_label_share:
+            # beyond the paper: the stretch of path on the finger must be a good part of the
+            # finger's length; a curled finger shows a foreshortened stub ending at a knuckle
+            on = g_lab[c.path] == LABELS[name]
+            seg = np.linalg.norm(np.diff(g.points[c.path], axis=0), axis=1)
+            finger_len = float(seg[on[1:] & on[:-1]].sum())
+            if c.geodesic >= cfg.min_reach_m * self.scale and share >= cfg.min_label_share and \
+                    finger_len >= cfg.min_finger_share * self.finger_lengths[name]:
                 named.append((i, name, share))
         if not named:
             return clusters, {}
