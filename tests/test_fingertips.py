@@ -50,3 +50,30 @@ def test_open_hand_five_tips(K, hand):
     for k, f in enumerate(FINGERS):
         assert np.linalg.norm(res.tips[f].position - truth[k]) < 0.01, f
         assert 0 < res.tips[f].confidence <= 1
+
+
+def test_two_fingers_touching_side_by_side(K):
+    """Index and middle touching along their length: both tips are found (the case the
+    paper's path reweighting exists for); the original extrema of [16] miss the index."""
+    from tracker.model import ANGLE_INDEX, Pose, apply_coupling
+
+    model = HandModel()
+    p = Pose(palm_center=[0, 0, -0.55])
+    for k, v in dict(index_mcp_abd=-6, middle_mcp_abd=3, ring_mcp_flex=85, ring_pip_flex=100,
+                     pinky_mcp_flex=85, pinky_pip_flex=100).items():
+        p.angles[ANGLE_INDEX[k]] = np.radians(v)
+    p.angles = apply_coupling(p.angles)
+    truth = model.forward(p).fingertips
+    assert np.linalg.norm(truth[1] - truth[2]) < 0.02            # the tips nearly touch
+    with Renderer(K, model, background_mm=BACKGROUND_MM) as r:
+        depth = KinectNoise().apply(r.render(p, with_points=False).depth_mm, np.random.default_rng(0))
+    d = HandDetector(K).detect(depth)
+    parser = HandParser(K, model)
+    labels = parser.parse(d, p, "paper").labels
+    parser.close()
+    ftd = FingertipDetector()
+    res = ftd.detect(d, labels)
+    for k, f in ((1, "index"), (2, "middle")):
+        assert f in res.tips and np.linalg.norm(res.tips[f].position - truth[k]) < 0.01, f
+    plain = ftd.detect(d, labels, reweight=False)
+    assert "index" not in plain.tips or np.linalg.norm(plain.tips["index"].position - truth[1]) > 0.02

@@ -107,9 +107,9 @@ class FingertipConfig:
     #: edge weight factor beta across two parts (1 inside a part)
     beta_across: float = 10.0
     #: K, the number of geodesic-extremum passes (K >= 5)
-    passes: int = 8
+    passes: int = 10
     #: path reweighting: shortcut weight alpha1 * d_g, and f_s(d_g) = alpha2
-    alpha1: float = 0.3
+    alpha1: float = 0.6
     alpha2: float = 0.3
     #: pseudo-count added to every label of a path's label histogram (keeps KL finite)
     label_smoothing: float = 0.5
