@@ -24,6 +24,14 @@ def test_path_distance_and_medoids():
     line = np.stack([np.linspace(0, 0.1, 50), np.zeros(50), np.zeros(50)], 1)
     assert hausdorff(line[:20], line) < 1e-9             # a sub-path is at distance 0
     assert np.isclose(hausdorff(line[:20], line, symmetric=True), 0.1 - line[19, 0])
+    from tracker.fingertips import directed_hausdorff_matrix
+
+    paths = [line[:20], line, line + [0, 0.05, 0]]
+    H = directed_hausdorff_matrix(paths)
+    for a in range(3):
+        for b in range(3):
+            da = np.linalg.norm(paths[a][:, None] - paths[b][None], axis=2).min(1).max()
+            assert np.isclose(H[a, b], da)
     D = np.array([[0, 1, 9, 9], [1, 0, 9, 9], [9, 9, 0, 1], [9, 9, 1, 0]], float)
     c = k_medoids(D, 2)
     assert c[0] == c[1] != c[2] == c[3]

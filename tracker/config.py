@@ -104,6 +104,8 @@ class FingertipConfig:
 
     #: graph edges between 8-neighbours closer than tau in 3D (m)
     tau_m: float = 0.01
+    #: build the graph on every n-th pixel in each direction (1 = every pixel, the paper)
+    grid_step: int = 1
     #: edge weight factor beta across two parts (1 inside a part)
     beta_across: float = 10.0
     #: K, the number of geodesic-extremum passes (K >= 5)

@@ -89,6 +89,16 @@ def hausdorff(a: np.ndarray, b: np.ndarray, symmetric: bool = False) -> float:
     return float(max(da.max(), db.max()) if symmetric else min(da.max(), db.max()))
 
 
+def directed_hausdorff_matrix(paths: list[np.ndarray]) -> np.ndarray:
+    """H[a, b] = max over points of path a of the distance to the nearest point of path b."""
+    from scipy.spatial.distance import cdist
+
+    pts = np.vstack(paths)
+    starts = np.cumsum([0] + [len(p) for p in paths[:-1]])
+    nearest = np.minimum.reduceat(cdist(pts, pts), starts, axis=1)       # (N, k)
+    return np.maximum.reduceat(nearest, starts, axis=0)                  # (k, k)
+
+
 def k_medoids(D: np.ndarray, k: int, iterations: int = 20) -> np.ndarray:
     """Cluster index of each item for a dissimilarity matrix ``D`` (K-means in metric space).
 
@@ -144,7 +154,11 @@ class FingertipDetector:
         v, u = det.pixels.T
         pts_img = np.zeros(det.mask.shape + (3,))
         pts_img[v, u] = det.points
-        g = pixel_graph(det.mask, pts_img, cfg.tau_m * self.scale)
+        # beyond the paper: the graph may be built on every s-th pixel (s = grid_step), the
+        # 8-neighbourhood then spanning s pixels; vertex pixels are reported at full resolution
+        s = max(1, int(cfg.grid_step))
+        g = pixel_graph(det.mask[::s, ::s], pts_img[::s, ::s], cfg.tau_m * self.scale * s)
+        g.pixels = g.pixels * s
         lab = labels[g.pixels[:, 0], g.pixels[:, 1]].astype(np.int64)
         beta = np.where(lab[g.i] == lab[g.j], 1.0, cfg.beta_across)
         I, J, W = g.i, g.j, g.length * beta
@@ -243,12 +257,11 @@ class FingertipDetector:
         k = len(idx)
         if cluster and k > 1:
             P = np.stack([cands[i].labels for i in idx])
-            paths = [g.points[cands[i].path] for i in idx]
-            D = np.zeros((k, k))
-            for a in range(k):
-                for b in range(a + 1, k):
-                    kl = 0.5 * (kl_divergence(P[a], P[b]) + kl_divergence(P[b], P[a]))
-                    D[a, b] = D[b, a] = kl + cfg.hausdorff_weight * hausdorff(paths[a], paths[b])  # eq. (7)
+            H = directed_hausdorff_matrix([g.points[cands[i].path] for i in idx])
+            KL = (P[:, None, :] * np.log(P[:, None, :] / P[None, :, :])).sum(-1)
+            # eq. (7), symmetrized for the medoids; D_H as in hausdorff(): the smaller direction
+            D = 0.5 * (KL + KL.T) + cfg.hausdorff_weight * np.minimum(H, H.T)
+            np.fill_diagonal(D, 0.0)
             clusters[idx] = k_medoids(D, min(len(FINGERS), k))
         else:
             clusters[idx] = np.arange(k)
