@@ -21,13 +21,13 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 from .config import FingertipConfig
 from .detect import Detection
 from .graph import pixel_graph
 from .model import FINGERS, LABELS, HandModel, HandShape
 
-_FINGER_OF_LABEL = {LABELS[f]: f for f in FINGERS}
 _N_LABELS = 8
 
 
@@ -91,8 +91,6 @@ def hausdorff(a: np.ndarray, b: np.ndarray, symmetric: bool = False) -> float:
 
 def directed_hausdorff_matrix(paths: list[np.ndarray]) -> np.ndarray:
     """H[a, b] = max over points of path a of the distance to the nearest point of path b."""
-    from scipy.spatial.distance import cdist
-
     pts = np.vstack(paths)
     starts = np.cumsum([0] + [len(p) for p in paths[:-1]])
     nearest = np.minimum.reduceat(cdist(pts, pts), starts, axis=1)       # (N, k)
@@ -258,7 +256,7 @@ class FingertipDetector:
         if cluster and k > 1:
             P = np.stack([cands[i].labels for i in idx])
             H = directed_hausdorff_matrix([g.points[cands[i].path] for i in idx])
-            KL = (P[:, None, :] * np.log(P[:, None, :] / P[None, :, :])).sum(-1)
+            KL = kl_divergence(P[:, None, :], P[None, :, :])              # KL[a, b] = D_KL(a || b)
             # eq. (7), symmetrized for the medoids; D_H as in hausdorff(): the smaller direction
             D = 0.5 * (KL + KL.T) + cfg.hausdorff_weight * np.minimum(H, H.T)
             np.fill_diagonal(D, 0.0)
