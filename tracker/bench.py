@@ -63,6 +63,24 @@ def print_render(res: dict) -> None:
 PAPER_TABLE1 = {"paper": [71.2, 81.5, 77.6, 79.5, 86.9, 67.6], "no-df": [70.2, 78.6, 77.1, 77.9, 86.3, 67.5]}
 
 
+def _synthetic_frames(scene, K: Intrinsics, name: str, noise: str, frames: int | None, progress):
+    """Render sequence ``name`` (with ``noise``) and detect the hand in every frame from the
+    second on: yields (i, poses, truth rendering, depth, detection, detection ms)."""
+    from .detect import HandDetector
+    from .synth import KinectNoise, sequence_poses
+
+    poses = sequence_poses(name)[:frames]
+    rng = np.random.default_rng(1)
+    det = HandDetector(K)
+    it = range(1, len(poses))
+    for i in (progress(it, f"{name} ({noise})") if progress else it):
+        truth = scene.render(poses[i], with_points=False)
+        depth = KinectNoise().apply(truth.depth_mm, rng) if noise == "kinect" else truth.depth_mm
+        t = time.perf_counter()
+        d = det.detect(depth)
+        yield i, poses, truth, depth, d, (time.perf_counter() - t) * 1e3
+
+
 def bench_parsing(frames: int | None = None, step: int = 1, sequences=None,
                   pictures: str | None = None, progress=None) -> dict:
     """Detection + parsing over the six sequences, clean and noisy (paper section 6, Table 1).
@@ -70,11 +88,10 @@ def bench_parsing(frames: int | None = None, step: int = 1, sequences=None,
     The reference pose of frame k is the ground truth of frame k - 1 (the paper's phi^(k-1)).
     Every frame is detected (the Kalman filter needs them all); every ``step``-th is parsed.
     """
-    from .detect import HandDetector
     from .model import HandModel
     from .parse import MODES, HandParser, labeling_accuracy
     from .render import Renderer
-    from .synth import BACKGROUND_MM, SEQUENCES, KinectNoise, sequence_poses
+    from .synth import BACKGROUND_MM, SEQUENCES
 
     K = Intrinsics.kinect_qvga()
     model = HandModel()
@@ -84,18 +101,9 @@ def bench_parsing(frames: int | None = None, step: int = 1, sequences=None,
         parser = HandParser(K, model)
         for noise in ("kinect", "none"):
             for name in sequences:
-                poses = sequence_poses(name)[:frames]
-                rng = np.random.default_rng(1)
-                det = HandDetector(K)
                 acc = {m: [] for m in MODES}
                 found, palm_err, ms = [], [], {"detect": [], "parse": [], **{f"classify_{m}": [] for m in MODES}}
-                it = range(1, len(poses))
-                for i in (progress(it, f"{name} ({noise})") if progress else it):
-                    truth = scene.render(poses[i], with_points=False)
-                    depth = KinectNoise().apply(truth.depth_mm, rng) if noise == "kinect" else truth.depth_mm
-                    t = time.perf_counter()
-                    d = det.detect(depth)
-                    t_det = (time.perf_counter() - t) * 1e3
+                for i, poses, truth, depth, d, t_det in _synthetic_frames(scene, K, name, noise, frames, progress):
                     ms["detect"].append(t_det)
                     # detected: found, and the hand region is the hand (covers 80 % of its
                     # pixels with a reading, and 80 % of the region is hand or forearm)
@@ -190,12 +198,11 @@ def bench_fingertips(frames: int | None = None, step: int = 3, sequences=None,
     reweighting (the original extrema of [16]) and the K-means (nearest-extremum naming).
     """
     from .camera import project
-    from .detect import HandDetector
     from .fingertips import FingertipDetector
     from .model import FINGERS, HandModel
     from .parse import HandParser
     from .render import Renderer
-    from .synth import BACKGROUND_MM, SEQUENCES, KinectNoise, fingertip_visibility, sequence_poses
+    from .synth import BACKGROUND_MM, SEQUENCES, fingertip_visibility
 
     K = Intrinsics.kinect_qvga()
     model = HandModel()
@@ -206,16 +213,9 @@ def bench_fingertips(frames: int | None = None, step: int = 3, sequences=None,
         parser = HandParser(K, model)
         for noise in ("kinect", "none"):
             for name in sequences:
-                poses = sequence_poses(name)[:frames]
-                rng = np.random.default_rng(1)
-                det = HandDetector(K)
                 stats = {v: {"visible": 0, "found": 0, "false": 0, "err": [], "ms": []} for v in FT_VARIANTS}
                 n_frames = 0
-                it = range(1, len(poses))
-                for i in (progress(it, f"{name} ({noise})") if progress else it):
-                    truth = scene.render(poses[i], with_points=False)
-                    depth = KinectNoise().apply(truth.depth_mm, rng) if noise == "kinect" else truth.depth_mm
-                    d = det.detect(depth)
+                for i, poses, truth, depth, d, _ in _synthetic_frames(scene, K, name, noise, frames, progress):
                     if i % step:
                         continue
                     n_frames += 1
