@@ -84,9 +84,8 @@ def hausdorff(a: np.ndarray, b: np.ndarray, symmetric: bool = False) -> float:
     another (a candidate found midway up a finger already taken) is at distance ~0 from it,
     where the symmetric distance would be the length of the part it misses.
     """
-    da, _ = cKDTree(b).query(a)
-    db, _ = cKDTree(a).query(b)
-    return float(max(da.max(), db.max()) if symmetric else min(da.max(), db.max()))
+    H = directed_hausdorff_matrix([a, b])
+    return float(max(H[0, 1], H[1, 0]) if symmetric else min(H[0, 1], H[1, 0]))
 
 
 def directed_hausdorff_matrix(paths: list[np.ndarray]) -> np.ndarray:

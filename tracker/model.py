@@ -375,9 +375,15 @@ class HandModel:
 
     def posed_vertices(self, pose: Pose, bones: np.ndarray | None = None) -> np.ndarray:
         """Skin vertices (N, 3) in the camera frame: one rigid transform per bone."""
+        return self.posed_skin(pose, bones, with_normals=False)[0]
+
+    def posed_skin(self, pose: Pose, bones: np.ndarray | None = None, with_normals: bool = True):
+        """Skin vertices (N, 3) and, if asked, their outward normals in the camera frame."""
         sk = self.skin
-        B = self.forward(pose).bones if bones is None else bones
-        return np.einsum("nij,nj->ni", B[sk.bone, :3, :3], sk.vertices) + B[sk.bone, :3, 3]
+        B = (self.forward(pose).bones if bones is None else bones)[sk.bone]
+        verts = np.einsum("nij,nj->ni", B[:, :3, :3], sk.vertices) + B[:, :3, 3]
+        normals = np.einsum("nij,nj->ni", B[:, :3, :3], sk.normals) if with_normals else None
+        return verts, normals
 
     def mesh(self, pose: Pose) -> trimesh.Trimesh:
         """The posed skin as one mesh; ``mesh.vertex_attributes['label']`` holds part labels."""

@@ -204,9 +204,7 @@ class HandParser:
         """
         cfg = self.cfg
         sk = self.model.skin
-        B = self.model.forward(ref_pose).bones[sk.bone]
-        verts = np.einsum("nij,nj->ni", B[:, :3, :3], sk.vertices) + B[:, :3, 3]
-        normals = np.einsum("nij,nj->ni", B[:, :3, :3], sk.normals)
+        verts, normals = self.model.posed_skin(ref_pose)
         facing = ((normals * -verts).sum(1) > 0) & (sk.label != LABELS["forearm"])
         src = verts[facing]
         if len(src) > cfg.icp_points:
