@@ -129,7 +129,48 @@ class FingertipConfig:
 
 
 @dataclass(frozen=True)
+class PoseConfig:
+    """Global rotation and inverse kinematics (paper section 8)."""
+
+    #: fewest palm points for the PCA of v_n, and middle-finger pixels for v_t^-
+    min_palm_points: int = 30
+    min_middle_pixels: int = 15
+    #: CCD: sweeps over the three free angles of each chain; each 1D step tries these offsets
+    #: (degrees, both signs) from the current value and keeps the best
+    ccd_sweeps: int = 3
+    ccd_steps_deg: tuple = (1.0, 3.0, 8.0, 20.0, 45.0)
+    #: pull toward the predicted angles (per rad^2, against m^2 of fingertip error)
+    prior_weight: float = 1e-5
+    #: "ours": weight of the labelled finger points (mean squared distance to the phalanx
+    #: surfaces, m^2), their cap, and how many points per finger are used
+    points_weight: float = 0.5
+    point_truncation_m: float = 0.015
+    max_finger_points: int = 24
+    min_finger_points: int = 8
+    #: "ours": ICP of the model palm onto the palm points (iterations, points, pair cut-off)
+    palm_icp_iterations: int = 4
+    palm_icp_points: int = 250
+    palm_icp_max_pair_m: float = 0.015
+    #: "ours": the detected (visible-surface) tip lies this far in front of the model's
+    #: fingertip and this far short of it along the finger (measured on synthetic sequences)
+    tip_depth_offset_m: float = 0.0027
+    tip_along_offset_m: float = 0.002
+    #: "paper": a finger whose tip is not found moves this share of the way per frame toward
+    #: the curled free angles (flex0, abd0, flex1 in degrees, FINGERS order)
+    curl_rate: float = 0.3
+    curled_free_deg: tuple = ((38.0, 12.0, 45.0), (82.0, 0.0, 98.0), (82.0, 0.0, 98.0),
+                              (82.0, 0.0, 98.0), (82.0, 0.0, 98.0))
+
+
+@dataclass(frozen=True)
 class TrackerConfig:
     detect: DetectConfig = field(default_factory=DetectConfig)
     parse: ParseConfig = field(default_factory=ParseConfig)
     fingertips: FingertipConfig = field(default_factory=FingertipConfig)
+    pose: PoseConfig = field(default_factory=PoseConfig)
+    #: frames without a hand after which the tracker starts again from an open hand
+    lost_frames: int = 2
+    #: parse-fingertips-pose passes on a (re)starting frame, from the open-hand guess
+    init_passes: int = 2
+    #: share of the last frame-to-frame change of the global pose added to the reference
+    prediction_gain: float = 0.5

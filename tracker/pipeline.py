@@ -1,0 +1,195 @@
+"""The per-frame tracker: the loop of the paper's Fig. 1.
+
+detect (section 5) -> parse against the previous pose (section 6) -> fingertips (section 7) ->
+global rotation and IK (section 8); the fitted pose is the next frame's reference. The tracker
+starts itself on the first frame with a hand (an open hand facing the camera, turned along the
+forearm, as in the paper), and starts again by itself when the hand has been lost.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .camera import Intrinsics, project
+from .config import TrackerConfig
+from .detect import Detection, HandDetector
+from .fingertips import FingertipDetector, FingertipResult
+from .model import FINGERS, HandModel, HandShape, Pose
+from .parse import HandParser
+from .pose import PoseEstimator
+
+STAGES = ("detect", "parse", "fingertips", "pose")
+
+
+@dataclass
+class HandState:
+    """What the tracker knows after one frame (the track output of DESIGN.md, plus arrays)."""
+
+    frame: int
+    t: float
+    hand_found: bool
+    pose: Pose | None = None
+    fingertips: dict = field(default_factory=lambda: {f: None for f in FINGERS})     # (3,) m | None
+    fingertips_px: dict = field(default_factory=lambda: {f: None for f in FINGERS})  # (u, v) | None
+    model_fingertips: dict = field(default_factory=dict)                           # (3,) m
+    labels: np.ndarray | None = None          # (H, W) uint8 part labels of the hand
+    points: np.ndarray | None = None          # (N, 3) hand points (m)
+    timing_ms: dict = field(default_factory=dict)
+    initialized: bool = False                 # True on a frame where the tracker (re)started
+    detection: Detection | None = None
+    tips: FingertipResult | None = None
+
+    def to_json(self) -> dict:
+        """One line of the track output (DESIGN.md)."""
+        def vec(x):
+            return None if x is None else [float(c) for c in x]
+        out = {"frame": self.frame, "t": float(self.t), "hand_found": self.hand_found}
+        if self.hand_found and self.pose is not None:
+            out.update(self.pose.to_json())
+        else:
+            out.update({"palm_center": None, "global_rotation_deg": None, "angles_deg": None})
+        out["fingertips"] = {f: vec(self.fingertips.get(f)) for f in FINGERS}
+        out["fingertips_px"] = {f: vec(self.fingertips_px.get(f)) for f in FINGERS}
+        out["model_fingertips"] = {f: vec(self.model_fingertips.get(f)) for f in FINGERS} \
+            if self.model_fingertips else {f: None for f in FINGERS}
+        out["timing_ms"] = {k: round(float(v), 3) for k, v in self.timing_ms.items()}
+        return out
+
+
+class Tracker:
+    """Full 27-DOF hand tracker over a depth stream.
+
+    Parameters
+    ----------
+    intrinsics : Intrinsics
+        Of the depth frames given to :meth:`update` (any resolution).
+    hand : "right" | "left"
+    config : TrackerConfig
+    shape : HandShape, optional
+        Hand size; its ``hand`` is overridden by ``hand``.
+    parse_mode, pose_mode : str
+        ``"paper"`` for the paper's methods as published; ``"ours"`` adds what the benchmarks
+        showed helps (see :mod:`tracker.parse` and :mod:`tracker.pose`).
+    fps : float
+        Frame rate, for the time stamps when :meth:`update` is given none.
+    """
+
+    def __init__(self, intrinsics: Intrinsics, hand: str = "right", config: TrackerConfig = TrackerConfig(),
+                 shape: HandShape | None = None, parse_mode: str = "ours", pose_mode: str = "ours",
+                 fps: float = 30.0):
+        if hand not in ("right", "left"):
+            raise ValueError(f"hand must be 'right' or 'left', got {hand!r}")
+        shape = shape or HandShape()
+        self.K = intrinsics
+        self.config = config
+        self.model = HandModel(HandShape(scale=shape.scale, finger_scale=shape.finger_scale, hand=hand))
+        self.detector = HandDetector(intrinsics, config.detect)
+        self.parser = HandParser(intrinsics, self.model, config.parse)
+        self.fingertip_detector = FingertipDetector(config.fingertips, scale=shape.scale, model=self.model)
+        self.estimator = PoseEstimator(intrinsics, self.model, config.pose)
+        self.parse_mode, self.pose_mode, self.fps = parse_mode, pose_mode, fps
+        self.frame = 0
+        self._pose: Pose | None = None
+        self._previous: Pose | None = None
+        self._lost = 0
+
+    @property
+    def hand(self) -> str:
+        return self.model.shape.hand
+
+    def reset(self) -> None:
+        """Forget the hand: the next frame with a hand starts the tracker again."""
+        self._pose = self._previous = None
+        self._lost = 0
+        self.detector.reset()
+
+    def close(self) -> None:
+        self.parser.close()
+
+    def __enter__(self) -> "Tracker":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ---- per frame
+    def update(self, depth_mm: np.ndarray, t: float | None = None) -> HandState:
+        """Track one depth frame (mm, 0 = no reading) and return the hand's state."""
+        depth_mm = np.asarray(depth_mm)
+        if depth_mm.shape != (self.K.height, self.K.width):
+            raise ValueError(f"depth frame is {depth_mm.shape[1] if depth_mm.ndim == 2 else '?'} x "
+                             f"{depth_mm.shape[0]}, the tracker's intrinsics are {self.K.width} x {self.K.height}")
+        frame = self.frame
+        self.frame += 1
+        t = frame / self.fps if t is None else float(t)
+        timing = {}
+        t0 = time.perf_counter()
+        det = self.detector.detect(depth_mm)
+        timing["detect"] = (time.perf_counter() - t0) * 1e3
+        if not det.found:
+            self._lost += 1
+            if self._lost > self.config.lost_frames:
+                self._pose = self._previous = None
+            timing["total"] = (time.perf_counter() - t0) * 1e3
+            return HandState(frame=frame, t=t, hand_found=False, timing_ms=timing, detection=det)
+        self._lost = 0
+        init = self._pose is None
+        ref = self._initial_pose(det) if init else self._predicted()
+        passes = self.config.init_passes if init else 1
+        for _ in range(passes):
+            state = self._track(det, ref, timing)
+            ref = state.pose
+        state.frame, state.t, state.initialized = frame, t, init
+        self._previous, self._pose = self._pose, state.pose.copy()
+        if init:
+            self._previous = None
+        timing["total"] = (time.perf_counter() - t0) * 1e3
+        state.timing_ms = timing
+        return state
+
+    def _track(self, det: Detection, ref: Pose, timing: dict) -> HandState:
+        t1 = time.perf_counter()
+        ctx = self.parser.prepare(det, ref)
+        labels = self.parser.classify(ctx, self.parse_mode).labels
+        t2 = time.perf_counter()
+        tips = self.fingertip_detector.detect(det, labels)
+        t3 = time.perf_counter()
+        positions = {f: (tips.tips[f].position if f in tips.tips else None) for f in FINGERS}
+        res = self.estimator.estimate(det, labels, positions, ref, prior=None, mode=self.pose_mode,
+                                      rotation_hint=ctx.pose.rotation,
+                                      reference=(ctx.pose, ctx.reference.labels))
+        t4 = time.perf_counter()
+        for k, dt in zip(STAGES[1:], (t2 - t1, t3 - t2, t4 - t3)):
+            timing[k] = timing.get(k, 0.0) + dt * 1e3
+        model_tips = self.model.forward(res.pose).fingertips
+        return HandState(
+            frame=0, t=0.0, hand_found=True, pose=res.pose, fingertips=positions,
+            fingertips_px={f: (tips.tips[f].pixel if f in tips.tips else None) for f in FINGERS},
+            model_fingertips={f: model_tips[i] for i, f in enumerate(FINGERS)},
+            labels=labels, points=det.points, detection=det, tips=tips)
+
+    def _initial_pose(self, det: Detection) -> Pose:
+        """An open hand at the detected palm centre, fingers away from the forearm."""
+        rz = 0.0
+        if det.forearm_dir is not None:
+            du, dv = -np.asarray(det.forearm_dir, float)       # palm -> fingers, in the image
+            rz = float(np.arctan2(-du, -dv))                   # eq. (8) with y up
+        lim = np.radians(self.model.table.global_limits_deg[2])
+        return Pose(det.palm_center.copy(), np.array([0.0, 0.0, np.clip(rz, *lim)]), np.zeros(21))
+
+    def _predicted(self) -> Pose:
+        """The reference for this frame: the last pose, moved on by a damped share of its change."""
+        p = self._pose.copy()
+        if self._previous is not None:
+            k = self.config.prediction_gain
+            p.palm_center = p.palm_center + k * (self._pose.palm_center - self._previous.palm_center)
+            p.rotation = p.rotation + k * (self._pose.rotation - self._previous.rotation)
+        return p
+
+    def model_fingertips_px(self, state: HandState) -> dict:
+        if not state.hand_found:
+            return {f: None for f in FINGERS}
+        return {f: project(np.asarray(p)[None], self.K)[0] for f, p in state.model_fingertips.items()}

@@ -1,0 +1,429 @@
+"""Hand pose estimation (paper section 8): global rotation from the palm, per-finger CCD IK.
+
+Global rotation (section 8.1): the palm normal v_n is the smallest-eigenvalue eigenvector of the
+palm points; the image vector from the palm centre to the centroid of the middle-finger part
+approximates the projection of v_t, which gives rz (eq. 8 under the limits of eq. 1); rx and ry
+then follow in closed form from v_n = R_g (0, 0, 1), clipped to eq. (1).
+
+Local pose (section 8.2): each finger is a chain with 3 free angles (the coupling of the assets
+table sets the rest); eq. (9) is solved by cyclic coordinate descent, one free angle at a time,
+each step an exact 1D search over the angle's static range. The five fingers are solved at once
+(the same chain structure, batched in numpy).
+
+Beyond the paper (``mode="ours"``): the chain is also fitted to the 3D points the parser labelled
+as that finger (distance to the model's phalanx axes minus their radii), so a curled finger,
+whose tip is hidden, still gets its flexion from what is seen of it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from scipy.spatial import cKDTree
+
+from .camera import Intrinsics, project
+from .config import PoseConfig
+from .model import (FINGER_LABEL, FINGERS, LABELS, HandModel, Pose, apply_coupling,
+                    euler_to_matrix, finger_angle_slots, matrix_to_euler)
+from .parse import kabsch
+
+MODES = ("paper", "ours")
+
+
+# --------------------------------------------------------------------------- global rotation
+
+def palm_normal(points: np.ndarray) -> np.ndarray:
+    """v_n: the smallest-eigenvalue eigenvector of the palm points' covariance, facing the camera."""
+    c = points - points.mean(0)
+    w, V = np.linalg.eigh(c.T @ c / max(len(points) - 1, 1))
+    n = V[:, 0]
+    # the palm faces the camera within eq. (1): the normal points toward it (+z, to the viewer)
+    return n if n @ (-points.mean(0)) > 0 else -n
+
+
+def rotation_from_vectors(normal: np.ndarray, direction_uv: np.ndarray,
+                          limits_deg: np.ndarray) -> np.ndarray:
+    """(rx, ry, rz) from the palm normal v_n and the image vector v_t^- (du, dv), eqs. (1), (8).
+
+    rz = arctan(-x_t / y_t) with (x_t, y_t) = (du, -dv) (image v runs down); then with
+    w = Rz(-rz) v_n = (sin ry cos rx, -sin rx, cos ry cos rx), rx = -asin(w_y) and
+    ry = atan2(w_x, w_z), each clipped to the ranges of eq. (1).
+    """
+    lim = np.radians(limits_deg)
+    x_t, y_t = float(direction_uv[0]), -float(direction_uv[1])
+    rz = np.arctan2(-x_t, y_t)                                          # eq. (8), theta_z
+    c, s = np.cos(rz), np.sin(rz)
+    w = np.array([c * normal[0] + s * normal[1], -s * normal[0] + c * normal[1], normal[2]])
+    rx = -np.arcsin(np.clip(w[1], -1.0, 1.0))
+    ry = np.arctan2(w[0], w[2])
+    return np.clip(np.array([rx, ry, rz]), lim[:, 0], lim[:, 1])
+
+
+def _finger_angle(labels: np.ndarray, min_pixels: int, pixels=None) -> float | None:
+    """Image angle (as rz: 0 = up, positive counter-clockwise) of palm centroid -> centroid
+    of the four fingers' labels, or None when either is too small."""
+    v, u = np.nonzero(labels) if pixels is None else pixels
+    lab = labels[v, u]
+    palm = lab == LABELS["palm"]
+    fing = (lab >= LABELS["index"]) & (lab <= LABELS["pinky"])
+    if palm.sum() < min_pixels or fing.sum() < min_pixels:
+        return None
+    du = u[fing].mean() - u[palm].mean()
+    dv = v[fing].mean() - v[palm].mean()
+    return float(np.arctan2(-du, -dv))
+
+
+# --------------------------------------------------------------------------- finger chains
+
+class FingerChains:
+    """The five finger chains of a model, batched: fingertips and phalanges for many angle sets.
+
+    Each chain has free angles (flex0, abd0, flex1); the coupling gives abd1 = c_a * abd0 and
+    flex2 = c_f * flex1 (DIP = 2/3 PIP; thumb MCP abduction and IP flexion).
+    """
+
+    def __init__(self, model: HandModel):
+        self.model = model
+        t = model.table
+        self.base_p = np.array([model.base[f][0] for f in FINGERS])          # (5, 3)
+        self.base_R = np.array([model.base[f][1] for f in FINGERS])          # (5, 3, 3)
+        self.lengths = np.array([model.lengths[f] for f in FINGERS])         # (5, 3)
+        self.radii = np.array([model.radii[f] for f in FINGERS])             # (5, 4)
+        slots = [finger_angle_slots(f) for f in FINGERS]
+        self.free = np.array([[s[0][0], s[0][1], s[1][0]] for s in slots])   # (5, 3) angle ids
+        ratio = {d: (src, r) for d, src, r in t.coupling}
+        self.c_abd1 = np.zeros(5)
+        self.c_flex2 = np.zeros(5)
+        self.abd1 = np.full(5, -1)
+        for i, s in enumerate(slots):
+            if s[1][1] is not None:
+                src, r = ratio.get(s[1][1], (None, 0.0))
+                self.c_abd1[i] = r if src == s[0][1] else 0.0
+                self.abd1[i] = s[1][1]
+            src, r = ratio[s[2][0]]
+            assert src == s[1][0], "the distal flexion must be coupled to the middle one"
+            self.c_flex2[i] = r
+        self.lo = np.radians(t.lower_deg)[self.free]                          # (5, 3)
+        self.hi = np.radians(t.upper_deg)[self.free]
+
+    def joints(self, free: np.ndarray) -> np.ndarray:
+        """Joint positions (5, B, 4, 3) in the right-hand frame for free angles (5, B, 3).
+
+        Written out in closed form (no per-candidate matrix products): in the frame of the
+        first phalanx the chain is j1 = L0 e_y, then two segments of directions
+        (s_a1 cos f, c_a1 cos f, sin f) at f = f1 and f1 + f2.
+        """
+        f0, a0, f1 = free[..., 0], free[..., 1], free[..., 2]
+        a1 = a0 * self.c_abd1[:, None]
+        f12 = f1 + f1 * self.c_flex2[:, None]
+        L = self.lengths[:, :, None]
+        sa1, ca1 = np.sin(a1), np.cos(a1)
+        c1, s1, c12, s12 = np.cos(f1), np.sin(f1), np.cos(f12), np.sin(f12)
+        zero = np.zeros_like(f0)
+        # joints in the first phalanx's frame, (5, B, 4, 3)
+        x2, y2, z2 = L[:, 1] * sa1 * c1, L[:, 0] + L[:, 1] * ca1 * c1, L[:, 1] * s1
+        x3, y3, z3 = x2 + L[:, 2] * sa1 * c12, y2 + L[:, 2] * ca1 * c12, z2 + L[:, 2] * s12
+        X = np.stack([zero, zero, x2, x3], -1)
+        Y = np.stack([zero, zero + L[:, 0], y2, y3], -1)
+        Z = np.stack([zero, zero, z2, z3], -1)
+        # M0 = Rz(-a0) Rx(f0), applied entry by entry
+        ca, sa, cf, sf = (np.cos(a0)[..., None], np.sin(a0)[..., None], np.cos(f0)[..., None],
+                          np.sin(f0)[..., None])
+        px = ca * X + sa * cf * Y - sa * sf * Z
+        py = -sa * X + ca * cf * Y - ca * sf * Z
+        pz = sf * Y + cf * Z
+        local = np.stack([px, py, pz], -1)                              # (5, B, 4, 3)
+        return np.einsum("fij,fbkj->fbki", self.base_R, local) + self.base_p[:, None, None]
+
+    def reach(self, target: np.ndarray, samples: int = 96) -> np.ndarray:
+        """Closed-form start for eq. (9): free angles (5, 3) putting each tip on ``target`` (5, 3).
+
+        The MCP-to-tip distance depends only on the middle flexion f1 (for the fingers; the
+        thumb's small coupled MCP abduction is ignored here), so f1 is found by a 1D search
+        on that distance; abduction and flexion of the first joint then point the chain at the
+        target. Results are clipped to the limits (CCD then refines them).
+        """
+        w = np.einsum("fji,fj->fi", self.base_R, target - self.base_p)    # base frame
+        d = np.linalg.norm(w, axis=1)
+        f1 = self.lo[:, 2, None] + (self.hi - self.lo)[:, 2, None] * np.linspace(0, 1, samples)[None]
+        f12 = f1 * (1 + self.c_flex2[:, None])
+        L = self.lengths
+        qy = L[:, 0, None] + L[:, 1, None] * np.cos(f1) + L[:, 2, None] * np.cos(f12)
+        qz = L[:, 1, None] * np.sin(f1) + L[:, 2, None] * np.sin(f12)
+        k = np.argmin(np.abs(np.hypot(qy, qz) - d[:, None]), axis=1)
+        r = np.arange(5)
+        qn = np.hypot(qy[r, k], qz[r, k])
+        f0 = np.arcsin(np.clip(w[:, 2] / qn, -1, 1)) - np.arctan2(qz[r, k], qy[r, k])
+        a0 = np.arctan2(w[:, 0], w[:, 1])
+        return np.clip(np.stack([f0, a0, f1[r, k]], 1), self.lo, self.hi)
+
+    def angles_of(self, free: np.ndarray, angles: np.ndarray) -> np.ndarray:
+        """Write free angles (5, 3) into a 21-angle vector and apply the coupling."""
+        out = np.array(angles, float, copy=True)
+        for i in range(5):
+            out[self.free[i]] = free[i]
+        return apply_coupling(out, self.model.table)
+
+    def free_of(self, angles: np.ndarray) -> np.ndarray:
+        return np.asarray(angles)[self.free]
+
+
+def _rot_x(a: np.ndarray) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    z, o = np.zeros_like(a), np.ones_like(a)
+    return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2)
+
+
+def _rot_z(a: np.ndarray) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    z, o = np.zeros_like(a), np.ones_like(a)
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+
+
+def _segment_distance(points: np.ndarray, joints: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Distance of points (5, N, 3) to the model phalanx surfaces, for joints (5, B, 4, 3).
+
+    Returns (5, B, N): distance to the nearest of the three tapered segments minus its radius.
+    """
+    a = joints[:, :, :3, None, :]                     # (5, B, 3, 1, 3)
+    ab = joints[:, :, 1:, None, :] - a
+    ap = points[:, None, None, :, :] - a              # (5, B, 3, N, 3)
+    ab2 = np.einsum("fbsik,fbsik->fbsi", ab, ab)
+    t = np.clip(np.einsum("fbsnk,fbsik->fbsn", ap, ab) / np.maximum(ab2, 1e-12), 0.0, 1.0)
+    e = ap - t[..., None] * ab
+    d = np.sqrt(np.einsum("fbsnk,fbsnk->fbsn", e, e))
+    r = radii[:, None, :3, None] * (1 - t) + radii[:, None, 1:, None] * t
+    return np.min(np.abs(d - r), axis=2)
+
+
+# --------------------------------------------------------------------------- the estimator
+
+@dataclass
+class PoseResult:
+    pose: Pose
+    normal: np.ndarray | None            # v_n (camera frame), None when the palm was too small
+    direction_uv: np.ndarray | None      # v_t^- in the image
+    fitted: dict                         # finger -> "tip" | "points" | "predicted"
+
+
+class PoseEstimator:
+    """Global rotation and local pose of one frame (paper section 8).
+
+    Parameters
+    ----------
+    intrinsics : Intrinsics
+    model : HandModel
+    config : PoseConfig
+    """
+
+    def __init__(self, intrinsics: Intrinsics, model: HandModel, config: PoseConfig = PoseConfig()):
+        self.K = intrinsics
+        self.model = model
+        self.cfg = config
+        self.chains = FingerChains(model)
+        self._mirror = np.array([-1.0, 1.0, 1.0]) if model.mirrored else np.ones(3)
+
+    # ---- section 8.1
+    def global_rotation(self, palm_points: np.ndarray, palm_px: np.ndarray,
+                        middle_px: np.ndarray | None, fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """(rx, ry, rz) from the palm points and the middle-finger centroid (pixels (u, v)).
+
+        ``fallback`` (rad) is used for what cannot be measured: all of it without enough palm
+        points, rz without a middle finger in view.
+        """
+        lim = self.model.table.global_limits_deg
+        if len(palm_points) < self.cfg.min_palm_points:
+            return np.array(fallback, float), None, None
+        n = palm_normal(palm_points)
+        if middle_px is None:
+            rz = fallback[2]
+            d = np.array([-np.sin(rz), -np.cos(rz)])      # the image vector that gives rz back
+        else:
+            d = np.asarray(middle_px, float) - np.asarray(palm_px, float)
+        return rotation_from_vectors(n, d, lim), n, d
+
+    # ---- section 8.2
+    def solve_fingers(self, pose: Pose, targets: dict[str, np.ndarray | None],
+                      finger_points: dict[str, np.ndarray] | None = None,
+                      prior: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+        """CCD of eq. (9) for the five chains at the global pose of ``pose``.
+
+        ``targets`` are detected fingertips (camera frame); ``finger_points`` the points labelled
+        as each finger (used by mode "ours"); ``prior`` the free angles (5, 3) predicted for this
+        frame, the start of the descent and the answer for a finger with nothing to fit.
+        Returns the 21 angles and, per finger, what it was fitted to.
+        """
+        cfg, ch = self.cfg, self.chains
+        R = euler_to_matrix(*pose.rotation)
+        to_hand = lambda p: ((np.asarray(p) - pose.palm_center) @ R) * self._mirror  # noqa: E731
+        free = ch.free_of(pose.angles) if prior is None else np.array(prior, float)
+        free = np.clip(free, ch.lo, ch.hi)
+        tgt = np.zeros((5, 3))
+        has_tip = np.zeros(5, bool)
+        for i, f in enumerate(FINGERS):
+            if targets.get(f) is not None:
+                tgt[i] = to_hand(targets[f])
+                has_tip[i] = True
+        pts = None
+        n_pts = np.zeros(5, int)
+        if finger_points is not None and cfg.points_weight > 0:
+            m = cfg.max_finger_points
+            pts = np.zeros((5, m, 3))
+            for i, f in enumerate(FINGERS):
+                p = finger_points.get(f)
+                if p is None or len(p) < cfg.min_finger_points:
+                    continue
+                if len(p) > m:
+                    p = p[np.linspace(0, len(p) - 1, m).astype(int)]
+                pts[i, :len(p)] = to_hand(p)
+                n_pts[i] = len(p)
+        use_pts = n_pts > 0
+        active = has_tip | use_pts
+        w_pts = np.where(n_pts > 0, cfg.points_weight / np.maximum(n_pts, 1), 0.0)
+        valid = np.arange(pts.shape[1])[None, :] < n_pts[:, None] if pts is not None else None
+        w_prior = cfg.prior_weight
+
+        def cost(cand: np.ndarray) -> np.ndarray:            # cand (5, B, 3) -> (5, B)
+            J = ch.joints(cand)
+            c = np.where(has_tip[:, None], ((J[:, :, 3] - tgt[:, None]) ** 2).sum(-1), 0.0)  # eq. (9)
+            if pts is not None and use_pts.any():
+                d = _segment_distance(pts, J, ch.radii)
+                d = np.minimum(d, cfg.point_truncation_m) ** 2
+                c = c + w_pts[:, None] * np.where(valid[:, None, :], d, 0.0).sum(-1)
+            return c + w_prior * ((cand - free0[:, None]) ** 2).sum(-1)
+
+        free0 = free.copy()
+        if has_tip.any():
+            # start each chain with a tip from the closed-form reach, when it fits better
+            start = np.where(has_tip[:, None], ch.reach(tgt), free)
+            both = np.stack([free, start], 1)
+            free = both[np.arange(5), np.argmin(cost(both), 1)]
+        steps = np.radians(np.asarray(cfg.ccd_steps_deg, float))
+        steps = np.concatenate([-steps[::-1], [0.0], steps])
+        for _ in range(cfg.ccd_sweeps):
+            for j in (2, 1, 0):                              # distal to proximal, as CCD does
+                # exact-enough 1D minimization: multi-scale offsets around the current value
+                vals = np.clip(free[:, j, None] + steps[None], ch.lo[:, j, None], ch.hi[:, j, None])
+                cand = np.repeat(free[:, None], len(steps), 1)
+                cand[:, :, j] = vals
+                best = np.argmin(cost(cand), 1)
+                free[:, j] = np.where(active, vals[np.arange(5), best], free[:, j])
+        fitted = {f: ("tip" if has_tip[i] else "points" if use_pts[i] else "predicted")
+                  for i, f in enumerate(FINGERS)}
+        return ch.angles_of(free, pose.angles), fitted
+
+    def estimate(self, det, labels: np.ndarray, tips: dict[str, np.ndarray | None],
+                 previous: Pose, prior: np.ndarray | None = None, mode: str = "ours",
+                 rotation_hint: np.ndarray | None = None,
+                 reference: tuple[Pose, np.ndarray] | None = None) -> PoseResult:
+        """The pose of one frame: T_g from detection, theta_g from the palm (8.1), IK (8.2).
+
+        ``det`` is the :class:`~tracker.detect.Detection`, ``labels`` the parsing, ``tips`` the
+        detected fingertips, ``previous`` the last pose (for what cannot be measured),
+        ``rotation_hint`` the rotation used when no middle finger is seen (the parser's ICP),
+        ``reference`` the parser's aligned reference pose and its label image (mode "ours").
+        """
+        if mode not in MODES:
+            raise ValueError(f"unknown pose mode {mode!r}; choose one of {', '.join(MODES)}")
+        cfg = self.cfg
+        v, u = det.pixels.T
+        lab = labels[v, u]
+        palm = lab == LABELS["palm"]
+        mid = lab == FINGER_LABEL["middle"]
+        middle_px = None
+        if mid.sum() >= cfg.min_middle_pixels:
+            middle_px = np.array([u[mid].mean(), v[mid].mean()])
+        fallback = previous.rotation if rotation_hint is None else rotation_hint
+        rot, n, d = self.global_rotation(det.points[palm], det.palm_px, middle_px, fallback)
+        if mode == "ours" and n is not None and reference is not None:
+            # beyond the paper: rz by comparison with the reference rendering. The same image
+            # measurement (palm centroid -> centroid of the four fingers) is taken on the
+            # observation and on F_L^ref of the reference pose; their angle difference turns
+            # the reference's known rz into this frame's, so the approximation of eq. (8) and
+            # the fingers' own spread cancel out.
+            ref_pose, ref_labels = reference
+            a_obs = _finger_angle(labels, self.cfg.min_middle_pixels, (v, u))
+            a_ref = _finger_angle(ref_labels, self.cfg.min_middle_pixels)
+            if a_obs is not None and a_ref is not None:
+                rz = ref_pose.rotation[2] + np.angle(np.exp(1j * (a_obs - a_ref)))
+                rot = rotation_from_vectors(n, np.array([-np.sin(rz), -np.cos(rz)]),
+                                            self.model.table.global_limits_deg)
+        pose = Pose(det.palm_center.copy(), rot, previous.angles.copy())
+        points = None
+        if mode == "ours" and n is not None:
+            pose = self.refine_palm(pose, det.points[palm])
+        if mode == "ours":
+            points = {f: det.points[lab == FINGER_LABEL[f]] for f in FINGERS}
+            tips = self._tip_targets(tips, previous)
+        angles, fitted = self.solve_fingers(pose, tips, points, prior)
+        if mode == "paper":
+            # a finger without a tip is curled (its tip hidden): let it flex rather than freeze
+            ch = self.chains
+            free = ch.free_of(angles)
+            flexed = np.clip(np.radians(np.asarray(cfg.curled_free_deg)), ch.lo, ch.hi)
+            for i, f in enumerate(FINGERS):
+                if fitted[f] == "predicted":
+                    free[i] += cfg.curl_rate * (flexed[i] - free[i])
+            angles = ch.angles_of(free, angles)
+        pose.angles = angles
+        return PoseResult(pose=pose, normal=n, direction_uv=d, fitted=fitted)
+
+    def refine_palm(self, pose: Pose, palm_points: np.ndarray) -> Pose:
+        """Beyond the paper: ICP of the model palm's camera-facing skin onto the palm points.
+
+        Each observed palm point is paired with its nearest model vertex (the observation is
+        the partial one), pairs farther than ``palm_icp_max_pair_m`` are dropped; the global
+        rotation stays inside eq. (1).
+        """
+        cfg = self.cfg
+        sk = self.model.skin
+        if getattr(self, "_palm_idx", None) is None:
+            self._palm_idx = np.flatnonzero(sk.label == LABELS["palm"])
+        P = palm_points
+        if len(P) > cfg.palm_icp_points:
+            P = P[np.linspace(0, len(P) - 1, cfg.palm_icp_points).astype(int)]
+        lim = np.radians(self.model.table.global_limits_deg)
+        out = pose.copy()
+        for _ in range(cfg.palm_icp_iterations):
+            B = self.model.global_transform(out)          # the palm bone is the hand frame
+            v = sk.vertices[self._palm_idx] @ B[:3, :3].T + B[:3, 3]
+            nrm = sk.normals[self._palm_idx] @ B[:3, :3].T
+            M = v[(nrm * -v).sum(1) > 0]
+            if len(M) < 20:
+                break
+            d, idx = cKDTree(M).query(P, distance_upper_bound=cfg.palm_icp_max_pair_m)
+            ok = np.isfinite(d)
+            if ok.sum() < cfg.min_palm_points:
+                break
+            R, t = kabsch(M[idx[ok]], P[ok])
+            out.rotation = np.clip(matrix_to_euler(R @ euler_to_matrix(*out.rotation)), lim[:, 0], lim[:, 1])
+            out.palm_center = R @ out.palm_center + t
+        return out
+
+    def _tip_targets(self, tips: dict, previous: Pose) -> dict:
+        """Detected tips moved onto the model's fingertip definition (beyond the paper).
+
+        The detected tip is the farthest *visible* surface point: in front of the bone axis
+        and, with the rounded end lost at the silhouette, short of its end. Measured on the
+        synthetic sequences (about 2.7 mm and 2 mm); near a stretched finger's full reach a
+        2 mm shortfall is worth 10 degrees of PIP flexion, so it matters.
+        """
+        cfg = self.cfg
+        J = self.model.forward(previous).joints
+        out = {}
+        for i, f in enumerate(FINGERS):
+            x = tips.get(f)
+            if x is None:
+                out[f] = None
+                continue
+            x = np.asarray(x, float)
+            toward_cam = -x / np.linalg.norm(x)
+            d = x - J[4 + 4 * i - 1]                     # from the model's last joint
+            d = d / max(np.linalg.norm(d), 1e-9)
+            out[f] = x - cfg.tip_depth_offset_m * toward_cam + cfg.tip_along_offset_m * d
+        return out
+
+    def model_fingertips_px(self, pose: Pose) -> np.ndarray:
+        return project(self.model.forward(pose).fingertips, self.K)
