@@ -103,11 +103,53 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_track(args: argparse.Namespace) -> int:
+    from .evaluate import track_recording
+    from .io import RecordingReader
+
+    n = len(RecordingReader(args.rec))
+    summary = track_recording(args.rec, args.out, hand=args.hand, overwrite=args.overwrite,
+                              progress=_progress("track") if n > 30 else None)
+    ms = ", ".join(f"{k} {v:.1f}" for k, v in summary.timing_ms.items())
+    skipped = f"; {len(summary.skipped)} unreadable frames skipped" if summary.skipped else ""
+    print(f"tracked {args.rec}: hand found on {summary.tracked} of {summary.frames} frames{skipped}; "
+          f"wrote {args.out}\n  median ms per frame: {ms}")
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    import json
+    import tempfile
+
+    from .evaluate import evaluate, print_metrics, read_track, track_recording
+    from .io import RecordingReader
+
+    rec = RecordingReader(args.rec)
+    truth = rec.ground_truth()
+    if truth is None:
+        raise ValueError(f"{args.rec}: has no gt.jsonl, so there is nothing to compare with")
+    if args.track:
+        track = read_track(args.track)
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "track.jsonl"
+            track_recording(args.rec, out, hand=args.hand, progress=_progress("track"))
+            track = read_track(out)
+    res, _ = evaluate(track, truth)
+    print_metrics(res, f"{args.rec}: track {args.track or '(tracked now)'} against gt.jsonl")
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from . import bench
 
     kw = {"frames": args.frames} if args.frames else {}
-    if args.name in ("parsing", "fingertips"):
+    if args.name == "tracker":
+        kw.update(sequences=args.sequence, plots=args.plots, noises=args.noise,
+                  progress=lambda it, desc: _progress(desc)(it))
+    elif args.name in ("parsing", "fingertips"):
         if args.step:
             kw["step"] = args.step
         kw.update(sequences=args.sequence, pictures=args.pictures,
@@ -155,11 +197,38 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default="out/demo", metavar="DIR", help="default: out/demo")
     s.set_defaults(func=cmd_demo)
 
+    s = sub.add_parser("track", help="track a recording and write the track output",
+                       description="Track every frame of a recording (any resolution) and write "
+                       "one JSON line per frame (DESIGN.md's track output). Unreadable frames are "
+                       "reported and skipped.")
+    s.add_argument("rec", metavar="REC", help="recording folder")
+    s.add_argument("--out", required=True, metavar="FILE.jsonl", help="track output to write")
+    s.add_argument("--hand", choices=("right", "left"), default=None,
+                   help="default: the recording's hand (right when unknown)")
+    s.add_argument("--overwrite", action="store_true", help="replace FILE.jsonl if it exists")
+    s.set_defaults(func=cmd_track)
+
+    s = sub.add_parser("eval", help="compare a track of a recording with its ground truth",
+                       description="Local pose error, global rotation error, fingertip metrics "
+                       "(DESIGN.md) of a track against the recording's gt.jsonl.")
+    s.add_argument("rec", metavar="REC", help="recording folder with gt.jsonl")
+    s.add_argument("--track", metavar="FILE.jsonl", help="track output (default: track REC now)")
+    s.add_argument("--hand", choices=("right", "left"), default=None, help="when tracking now")
+    s.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
+    s.set_defaults(func=cmd_eval)
+
     s = sub.add_parser("bench", help="run a benchmark and print its table",
-                       description="Speed and accuracy benchmarks; figures go in the README.")
-    s.add_argument("name", choices=("render", "parsing", "fingertips"), help="render: renderer "
+                       description="Speed and accuracy benchmarks; figures go in the README. "
+                       "Without a name: the whole tracker on the six sequences, clean and noisy, "
+                       "beside the paper's figures.")
+    s.add_argument("name", nargs="?", default="tracker",
+                   choices=("tracker", "render", "parsing", "fingertips"), help="tracker (default): "
+                   "the whole tracker, pose errors and speed per stage; render: renderer "
                    "speed at 320 x 240; parsing: detection + hand parsing on the six sequences "
                    "(Table 1); fingertips: fingertip localization with its ablations")
+    s.add_argument("--noise", action="append", choices=("kinect", "none"),
+                   help="tracker: only this noise (repeatable; default: both)")
+    s.add_argument("--plots", metavar="DIR", help="tracker: write error curves and frame strips here")
     s.add_argument("--frames", type=int, default=None,
                    help="frames per sequence (default: all; render: 300)")
     s.add_argument("--step", type=int, default=None,

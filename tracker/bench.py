@@ -306,7 +306,12 @@ BENCHES = {"render": (bench_render, print_render), "parsing": (bench_parsing, pr
 
 
 def run(name: str, json_path: str | None = None, **kw) -> dict:
-    fn, show = BENCHES[name]
+    if name == "tracker":
+        from .bench_tracker import bench_tracker, print_tracker
+
+        fn, show = bench_tracker, print_tracker
+    else:
+        fn, show = BENCHES[name]
     res = fn(**kw)
     show(res)
     if json_path:

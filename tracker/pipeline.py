@@ -159,8 +159,7 @@ class Tracker:
         t3 = time.perf_counter()
         positions = {f: (tips.tips[f].position if f in tips.tips else None) for f in FINGERS}
         res = self.estimator.estimate(det, labels, positions, ref, prior=None, mode=self.pose_mode,
-                                      rotation_hint=ctx.pose.rotation,
-                                      reference=(ctx.pose, ctx.reference.labels))
+                                      rotation_hint=ctx.pose.rotation)
         t4 = time.perf_counter()
         for k, dt in zip(STAGES[1:], (t2 - t1, t3 - t2, t4 - t3)):
             timing[k] = timing.get(k, 0.0) + dt * 1e3

@@ -61,20 +61,6 @@ def rotation_from_vectors(normal: np.ndarray, direction_uv: np.ndarray,
     return np.clip(np.array([rx, ry, rz]), lim[:, 0], lim[:, 1])
 
 
-def _finger_angle(labels: np.ndarray, min_pixels: int, pixels=None) -> float | None:
-    """Image angle (as rz: 0 = up, positive counter-clockwise) of palm centroid -> centroid
-    of the four fingers' labels, or None when either is too small."""
-    v, u = np.nonzero(labels) if pixels is None else pixels
-    lab = labels[v, u]
-    palm = lab == LABELS["palm"]
-    fing = (lab >= LABELS["index"]) & (lab <= LABELS["pinky"])
-    if palm.sum() < min_pixels or fing.sum() < min_pixels:
-        return None
-    du = u[fing].mean() - u[palm].mean()
-    dv = v[fing].mean() - v[palm].mean()
-    return float(np.arctan2(-du, -dv))
-
-
 # --------------------------------------------------------------------------- finger chains
 
 class FingerChains:
@@ -316,14 +302,12 @@ class PoseEstimator:
 
     def estimate(self, det, labels: np.ndarray, tips: dict[str, np.ndarray | None],
                  previous: Pose, prior: np.ndarray | None = None, mode: str = "ours",
-                 rotation_hint: np.ndarray | None = None,
-                 reference: tuple[Pose, np.ndarray] | None = None) -> PoseResult:
+                 rotation_hint: np.ndarray | None = None) -> PoseResult:
         """The pose of one frame: T_g from detection, theta_g from the palm (8.1), IK (8.2).
 
         ``det`` is the :class:`~tracker.detect.Detection`, ``labels`` the parsing, ``tips`` the
         detected fingertips, ``previous`` the last pose (for what cannot be measured),
-        ``rotation_hint`` the rotation used when no middle finger is seen (the parser's ICP),
-        ``reference`` the parser's aligned reference pose and its label image (mode "ours").
+        ``rotation_hint`` the rotation used when no middle finger is seen (the parser's ICP).
         """
         if mode not in MODES:
             raise ValueError(f"unknown pose mode {mode!r}; choose one of {', '.join(MODES)}")
@@ -337,23 +321,20 @@ class PoseEstimator:
             middle_px = np.array([u[mid].mean(), v[mid].mean()])
         fallback = previous.rotation if rotation_hint is None else rotation_hint
         rot, n, d = self.global_rotation(det.points[palm], det.palm_px, middle_px, fallback)
-        if mode == "ours" and n is not None and reference is not None:
-            # beyond the paper: rz by comparison with the reference rendering. The same image
-            # measurement (palm centroid -> centroid of the four fingers) is taken on the
-            # observation and on F_L^ref of the reference pose; their angle difference turns
-            # the reference's known rz into this frame's, so the approximation of eq. (8) and
-            # the fingers' own spread cancel out.
-            ref_pose, ref_labels = reference
-            a_obs = _finger_angle(labels, self.cfg.min_middle_pixels, (v, u))
-            a_ref = _finger_angle(ref_labels, self.cfg.min_middle_pixels)
-            if a_obs is not None and a_ref is not None:
-                rz = ref_pose.rotation[2] + np.angle(np.exp(1j * (a_obs - a_ref)))
-                rot = rotation_from_vectors(n, np.array([-np.sin(rz), -np.cos(rz)]),
-                                            self.model.table.global_limits_deg)
+        rz_forearm = None
+        if mode == "ours" and n is not None and det.forearm_dir is not None:
+            # beyond the paper: rz from the forearm's image direction, which a curled middle
+            # finger does not disturb (the model's forearm is rigid with the palm). rz is
+            # solved exactly: the model's forearm axis, projected, must take that direction.
+            rz_forearm = self._rz_from_forearm(det, n, fallback[2])
+            rot = rotation_from_vectors(n, np.array([-np.sin(rz_forearm), -np.cos(rz_forearm)]),
+                                        self.model.table.global_limits_deg)
         pose = Pose(det.palm_center.copy(), rot, previous.angles.copy())
         points = None
         if mode == "ours" and n is not None:
             pose = self.refine_palm(pose, det.points[palm])
+            if rz_forearm is not None:
+                pose.rotation[2] = rz_forearm
         if mode == "ours":
             points = {f: det.points[lab == FINGER_LABEL[f]] for f in FINGERS}
             tips = self._tip_targets(tips, previous)
@@ -369,6 +350,20 @@ class PoseEstimator:
             angles = ch.angles_of(free, angles)
         pose.angles = angles
         return PoseResult(pose=pose, normal=n, direction_uv=d, fitted=fitted)
+
+    def _rz_from_forearm(self, det, normal: np.ndarray, rz: float, iterations: int = 3) -> float:
+        lim = self.model.table.global_limits_deg
+        fa = self.model.table.raw["forearm"]
+        axis = np.array([fa["start"], fa["end"]], float) * self.model.shape.scale
+        du, dv = -np.asarray(det.forearm_dir, float)           # forearm -> palm, in the image
+        a_obs = np.arctan2(-du, -dv)
+        for _ in range(iterations):
+            R = euler_to_matrix(*rotation_from_vectors(normal, np.array([-np.sin(rz), -np.cos(rz)]), lim))
+            pa, pb = project(axis @ R.T + det.palm_center, self.K)
+            d = pa - pb
+            rz = float(np.clip(rz + np.angle(np.exp(1j * (a_obs - np.arctan2(-d[0], -d[1])))),
+                               *np.radians(lim[2])))
+        return rz
 
     def refine_palm(self, pose: Pose, palm_points: np.ndarray) -> Pose:
         """Beyond the paper: ICP of the model palm's camera-facing skin onto the palm points.

@@ -79,3 +79,68 @@ def save_png(path, rgb: np.ndarray) -> None:
     ok = cv2.imwrite(str(path), np.ascontiguousarray(rgb[..., ::-1]))
     if not ok:
         raise OSError(f"{path}: could not write the picture (is the folder there and writable?)")
+
+
+_SERIES_COLORS = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (255, 127, 14), (148, 103, 189),
+                  (140, 86, 75)]
+
+
+def line_plot(series: dict[str, np.ndarray], title: str, ylabel: str, size=(520, 220),
+              hline: float | None = None, hline_label: str = "", y_max: float | None = None) -> np.ndarray:
+    """A small line chart (RGB) of per-frame values: one line per series, frames along x.
+
+    ``hline`` draws a dashed reference level (e.g. the paper's mean) labelled ``hline_label``.
+    """
+    w, h = size
+    left, right, top, bottom = 44, 10, 22, 26
+    img = np.full((h, w, 3), 255, np.uint8)
+    vals = [np.asarray(v, float) for v in series.values()]
+    n = max((len(v) for v in vals), default=1)
+    finite = np.concatenate([v[np.isfinite(v)] for v in vals] + [np.zeros(1)])
+    top_val = y_max if y_max is not None else max(float(np.percentile(finite, 99)) * 1.1,
+                                                  (hline or 0) * 1.2, 1e-6)
+    pw, ph = w - left - right, h - top - bottom
+
+    def xy(i, y):
+        return (int(left + pw * i / max(n - 1, 1)), int(top + ph * (1 - min(max(y, 0), top_val) / top_val)))
+
+    cv2.rectangle(img, (left, top), (left + pw, top + ph), (0, 0, 0), 1)
+    for k in range(5):
+        y = top_val * k / 4
+        p = xy(0, y)
+        cv2.line(img, (left - 3, p[1]), (left, p[1]), (0, 0, 0), 1)
+        cv2.putText(img, f"{y:.1f}", (2, p[1] + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.33, (0, 0, 0), 1, cv2.LINE_AA)
+    if hline is not None:
+        y = xy(0, hline)[1]
+        for x in range(left, left + pw, 8):
+            cv2.line(img, (x, y), (min(x + 4, left + pw), y), (120, 120, 120), 1)
+        cv2.putText(img, hline_label, (left + 4, y - 3), cv2.FONT_HERSHEY_SIMPLEX, 0.33, (90, 90, 90), 1, cv2.LINE_AA)
+    for c, (name, v) in enumerate(series.items()):
+        col = _SERIES_COLORS[c % len(_SERIES_COLORS)]
+        pts = [xy(i, y) for i, y in enumerate(v) if np.isfinite(y)]
+        if len(pts) > 1:
+            cv2.polylines(img, [np.array(pts, np.int32)], False, col, 1, cv2.LINE_AA)
+        cv2.putText(img, name, (left + pw - 70, top + 12 + 12 * c), cv2.FONT_HERSHEY_SIMPLEX, 0.35, col, 1, cv2.LINE_AA)
+    cv2.putText(img, title, (left, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, f"frame (0 .. {n - 1})    {ylabel}", (left, h - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.35,
+                (0, 0, 0), 1, cv2.LINE_AA)
+    return img
+
+
+# bones of the skeleton drawing: wrist -> each finger's first joint, then along the finger
+_SKELETON = [(0, 1 + 4 * i) for i in range(5)] + [(1 + 4 * i + k, 2 + 4 * i + k)
+                                                   for i in range(5) for k in range(3)]
+
+
+def draw_skeleton(rgb: np.ndarray, joints_px: np.ndarray, thickness: int = 1) -> np.ndarray:
+    """The model skeleton (21 joints in JOINT_NAMES order, pixels) drawn over a picture."""
+    out = np.ascontiguousarray(rgb.copy())
+    for a, b in _SKELETON:
+        finger = FINGERS[(max(a, b) - 1) // 4]
+        col = tuple(int(x) for x in PART_COLORS[FINGER_LABEL[finger]]) if a else (40, 40, 40)
+        pa, pb = tuple(int(round(x)) for x in joints_px[a]), tuple(int(round(x)) for x in joints_px[b])
+        cv2.line(out, pa, pb, (0, 0, 0), thickness + 2, cv2.LINE_AA)
+        cv2.line(out, pa, pb, col, thickness, cv2.LINE_AA)
+    for p in joints_px:
+        cv2.circle(out, tuple(int(round(x)) for x in p), 2, (255, 255, 255), -1, cv2.LINE_AA)
+    return out
