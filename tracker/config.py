@@ -147,6 +147,9 @@ class PoseConfig:
     point_truncation_m: float = 0.015
     max_finger_points: int = 24
     min_finger_points: int = 8
+    #: range of rz (degrees). The paper's eq. (1) allows -90 .. 90 (fingers upward); real
+    #: users point their fingers anywhere, so the tracker allows the whole circle
+    rz_range_deg: tuple = (-180.0, 180.0)
     #: "ours": ICP of the model palm onto the palm points (iterations, points, pair cut-off)
     palm_icp_iterations: int = 4
     palm_icp_points: int = 250
@@ -168,8 +171,14 @@ class TrackerConfig:
     parse: ParseConfig = field(default_factory=ParseConfig)
     fingertips: FingertipConfig = field(default_factory=FingertipConfig)
     pose: PoseConfig = field(default_factory=PoseConfig)
+    #: wider frames are tracked at 1/2, 1/3, ... of their size, to at most this width (px)
+    max_width: int = 320
     #: frames without a hand after which the tracker starts again from an open hand
     lost_frames: int = 2
+    #: the tracker starts again when the detected palm is this far from the last pose's, or
+    #: the forearm turned by this much (a cut in the video, or frames taken far apart)
+    restart_jump_m: float = 0.08
+    restart_turn_deg: float = 40.0
     #: parse-fingertips-pose passes on a (re)starting frame, from the open-hand guess
     init_passes: int = 2
     #: share of the last frame-to-frame change of the global pose added to the reference

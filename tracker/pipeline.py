@@ -35,7 +35,7 @@ class HandState:
     fingertips: dict = field(default_factory=lambda: {f: None for f in FINGERS})     # (3,) m | None
     fingertips_px: dict = field(default_factory=lambda: {f: None for f in FINGERS})  # (u, v) | None
     model_fingertips: dict = field(default_factory=dict)                           # (3,) m
-    labels: np.ndarray | None = None          # (H, W) uint8 part labels of the hand
+    labels: np.ndarray | None = None          # uint8 part labels of the hand (working resolution)
     points: np.ndarray | None = None          # (N, 3) hand points (m)
     timing_ms: dict = field(default_factory=dict)
     initialized: bool = False                 # True on a frame where the tracker (re)started
@@ -83,7 +83,13 @@ class Tracker:
         if hand not in ("right", "left"):
             raise ValueError(f"hand must be 'right' or 'left', got {hand!r}")
         shape = shape or HandShape()
-        self.K = intrinsics
+        # frames wider than config.max_width are tracked at a whole fraction of their size
+        # (the paper's 320 x 240); pixel outputs are given back at the input's resolution
+        self.K_input = intrinsics
+        self._step = max(1, int(np.ceil(intrinsics.width / config.max_width)))
+        s = self._step
+        self.K = intrinsics if s == 1 else intrinsics.scaled(intrinsics.width // s, intrinsics.height // s)
+        intrinsics = self.K
         self.config = config
         self.model = HandModel(HandShape(scale=shape.scale, finger_scale=shape.finger_scale, hand=hand))
         self.detector = HandDetector(intrinsics, config.detect)
@@ -119,9 +125,13 @@ class Tracker:
     def update(self, depth_mm: np.ndarray, t: float | None = None) -> HandState:
         """Track one depth frame (mm, 0 = no reading) and return the hand's state."""
         depth_mm = np.asarray(depth_mm)
-        if depth_mm.shape != (self.K.height, self.K.width):
+        Ki = self.K_input
+        if depth_mm.shape != (Ki.height, Ki.width):
             raise ValueError(f"depth frame is {depth_mm.shape[1] if depth_mm.ndim == 2 else '?'} x "
-                             f"{depth_mm.shape[0]}, the tracker's intrinsics are {self.K.width} x {self.K.height}")
+                             f"{depth_mm.shape[0]}, the tracker's intrinsics are {Ki.width} x {Ki.height}")
+        s = self._step
+        if s > 1:   # pixel (u', v') of the working image is the input's (s u', s v')
+            depth_mm = depth_mm[::s, ::s][:self.K.height, :self.K.width]
         frame = self.frame
         self.frame += 1
         t = frame / self.fps if t is None else float(t)
@@ -138,11 +148,16 @@ class Tracker:
         self._lost = 0
         init = self._pose is None
         ref = self._initial_pose(det) if init else self._predicted()
+        if not init and self._jumped(det, ref):
+            init, ref = True, self._initial_pose(det)
         passes = self.config.init_passes if init else 1
         for _ in range(passes):
             state = self._track(det, ref, timing)
             ref = state.pose
         state.frame, state.t, state.initialized = frame, t, init
+        if s > 1:
+            state.fingertips_px = {f: (None if p is None else np.asarray(p, float) * s)
+                                   for f, p in state.fingertips_px.items()}
         self._previous, self._pose = self._pose, state.pose.copy()
         if init:
             self._previous = None
@@ -176,8 +191,18 @@ class Tracker:
         if det.forearm_dir is not None:
             du, dv = -np.asarray(det.forearm_dir, float)       # palm -> fingers, in the image
             rz = float(np.arctan2(-du, -dv))                   # eq. (8) with y up
-        lim = np.radians(self.model.table.global_limits_deg[2])
+        lim = np.radians(self.estimator.limits_deg[2])
         return Pose(det.palm_center.copy(), np.array([0.0, 0.0, np.clip(rz, *lim)]), np.zeros(21))
+
+    def _jumped(self, det: Detection, ref: Pose) -> bool:
+        """The hand is far from where the last pose puts it (a cut, or frames far apart)."""
+        cfg = self.config
+        if np.linalg.norm(det.palm_center - ref.palm_center) > cfg.restart_jump_m:
+            return True
+        if det.forearm_dir is None:
+            return False
+        rz = self._initial_pose(det).rotation[2]
+        return abs(np.angle(np.exp(1j * (rz - ref.rotation[2])))) > np.radians(cfg.restart_turn_deg)
 
     def _predicted(self) -> Pose:
         """The reference for this frame: the last pose, moved on by a damped share of its change."""
@@ -189,6 +214,7 @@ class Tracker:
         return p
 
     def model_fingertips_px(self, state: HandState) -> dict:
+        """The model fingertips of ``state`` in pixels of the input frames."""
         if not state.hand_found:
             return {f: None for f in FINGERS}
-        return {f: project(np.asarray(p)[None], self.K)[0] for f, p in state.model_fingertips.items()}
+        return {f: project(np.asarray(p)[None], self.K_input)[0] for f, p in state.model_fingertips.items()}

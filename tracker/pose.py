@@ -210,6 +210,9 @@ class PoseEstimator:
         self.cfg = config
         self.chains = FingerChains(model)
         self._mirror = np.array([-1.0, 1.0, 1.0]) if model.mirrored else np.ones(3)
+        # eq. (1) for rx and ry; rz over the range the config allows (real hands point anywhere)
+        self.limits_deg = np.array(model.table.global_limits_deg, float)
+        self.limits_deg[2] = config.rz_range_deg
 
     # ---- section 8.1
     def global_rotation(self, palm_points: np.ndarray, palm_px: np.ndarray,
@@ -219,7 +222,7 @@ class PoseEstimator:
         ``fallback`` (rad) is used for what cannot be measured: all of it without enough palm
         points, rz without a middle finger in view.
         """
-        lim = self.model.table.global_limits_deg
+        lim = self.limits_deg
         if len(palm_points) < self.cfg.min_palm_points:
             return np.array(fallback, float), None, None
         n = palm_normal(palm_points)
@@ -328,7 +331,7 @@ class PoseEstimator:
             # solved exactly: the model's forearm axis, projected, must take that direction.
             rz_forearm = self._rz_from_forearm(det, n, fallback[2])
             rot = rotation_from_vectors(n, np.array([-np.sin(rz_forearm), -np.cos(rz_forearm)]),
-                                        self.model.table.global_limits_deg)
+                                        self.limits_deg)
         pose = Pose(det.palm_center.copy(), rot, previous.angles.copy())
         points = None
         if mode == "ours" and n is not None:
@@ -352,7 +355,7 @@ class PoseEstimator:
         return PoseResult(pose=pose, normal=n, direction_uv=d, fitted=fitted)
 
     def _rz_from_forearm(self, det, normal: np.ndarray, rz: float, iterations: int = 3) -> float:
-        lim = self.model.table.global_limits_deg
+        lim = self.limits_deg
         fa = self.model.table.raw["forearm"]
         axis = np.array([fa["start"], fa["end"]], float) * self.model.shape.scale
         du, dv = -np.asarray(det.forearm_dir, float)           # forearm -> palm, in the image
@@ -361,7 +364,7 @@ class PoseEstimator:
             R = euler_to_matrix(*rotation_from_vectors(normal, np.array([-np.sin(rz), -np.cos(rz)]), lim))
             pa, pb = project(axis @ R.T + det.palm_center, self.K)
             d = pa - pb
-            rz = float(np.clip(rz + np.angle(np.exp(1j * (a_obs - np.arctan2(-d[0], -d[1])))),
+            rz = float(np.clip(np.angle(np.exp(1j * (rz + a_obs - np.arctan2(-d[0], -d[1])))),
                                *np.radians(lim[2])))
         return rz
 
@@ -379,7 +382,7 @@ class PoseEstimator:
         P = palm_points
         if len(P) > cfg.palm_icp_points:
             P = P[np.linspace(0, len(P) - 1, cfg.palm_icp_points).astype(int)]
-        lim = np.radians(self.model.table.global_limits_deg)
+        lim = np.radians(self.limits_deg)
         out = pose.copy()
         for _ in range(cfg.palm_icp_iterations):
             B = self.model.global_transform(out)          # the palm bone is the hand frame

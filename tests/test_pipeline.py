@@ -1,0 +1,162 @@
+"""Pose estimation (section 8) and the whole tracker: building blocks, accuracy, robustness."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tracker.camera import Intrinsics
+from tracker.evaluate import evaluate, read_track
+from tracker.model import FINGERS, HandModel, HandShape, Pose, euler_to_matrix
+from tracker.pipeline import Tracker
+from tracker.pose import FingerChains, PoseEstimator, palm_normal, rotation_from_vectors
+from tracker.render import Renderer
+from tracker.synth import BACKGROUND_MM, KinectNoise, render_sequence, sequence_poses
+
+K = Intrinsics.kinect_qvga()
+EQ1 = np.array([[-15.0, 15.0], [-15.0, 15.0], [-90.0, 90.0]])
+
+
+@pytest.mark.parametrize("hand", ["right", "left"])
+def test_finger_chains_match_the_model(hand):
+    m = HandModel(HandShape(hand=hand))
+    ch = FingerChains(m)
+    rng = np.random.default_rng(0)
+    free = ch.lo + (ch.hi - ch.lo) * rng.random((5, 3))
+    _, joints = m.local_transforms(ch.angles_of(free, np.zeros(21)))
+    ref = np.array([[joints[1 + 4 * i + k] for k in range(4)] for i in range(5)])
+    assert np.abs(ch.joints(free[:, None])[:, 0] - ref).max() < 1e-12
+
+
+def test_rotation_from_palm_vectors_round_trip():
+    # eq. (8) takes rz from the image direction; with rx, ry inside eq. (1) the approximation
+    # costs at most a few degrees
+    for r in [(10, -12, 40), (-14, 5, -80), (0, 0, 0), (5, 14, 10)]:
+        R = euler_to_matrix(*np.radians(r))
+        got = np.degrees(rotation_from_vectors(R[:, 2], np.array([R[0, 1], -R[1, 1]]), EQ1))
+        assert np.abs(got - r).max() < 3.0, (r, got)
+
+
+def test_palm_normal_faces_the_camera():
+    rng = np.random.default_rng(1)
+    pts = np.c_[rng.uniform(-0.04, 0.04, (300, 2)), rng.normal(0, 0.001, 300)] + [0, 0, -0.5]
+    n = palm_normal(pts)
+    assert n[2] > 0.99
+
+
+def test_ik_reaches_the_fingertips():
+    m = HandModel()
+    est = PoseEstimator(K, m)
+    ch = est.chains
+    rng = np.random.default_rng(0)
+    errs = []
+    for _ in range(10):
+        free = ch.lo + (ch.hi - ch.lo) * rng.random((5, 3))
+        pose = Pose([0.02, 0.01, -0.5], np.radians([8, -5, 30]), ch.angles_of(free, np.zeros(21)))
+        tips = m.forward(pose).fingertips
+        start = ch.angles_of(np.clip(free + np.radians(rng.normal(0, 8, (5, 3))), ch.lo, ch.hi), np.zeros(21))
+        angles, fitted = est.solve_fingers(Pose(pose.palm_center, pose.rotation, start),
+                                           {f: tips[i] for i, f in enumerate(FINGERS)})
+        assert set(fitted.values()) == {"tip"}
+        errs.append(np.linalg.norm(m.forward(Pose(pose.palm_center, pose.rotation, angles)).fingertips - tips, axis=1))
+    assert np.median(errs) < 0.002 and np.percentile(errs, 90) < 0.005
+
+
+def _track(poses, hand="right", blank=()):
+    m = HandModel(HandShape(hand=hand))
+    rng = np.random.default_rng(1)
+    out = []
+    with Renderer(K, m, background_mm=BACKGROUND_MM) as scene, Tracker(K, hand=hand) as tr:
+        for i, p in enumerate(poses):
+            depth = np.zeros((K.height, K.width), np.float32) if i in blank else \
+                KinectNoise().apply(scene.render(p, with_points=False).depth_mm, rng)
+            s = tr.update(depth)
+            err = np.degrees(np.abs(s.pose.angles - p.angles)).mean() if s.hand_found else None
+            tip = np.linalg.norm(np.array([s.model_fingertips[f] for f in FINGERS]) -
+                                 m.forward(p).fingertips, axis=1).mean() if s.hand_found else None
+            out.append((s, err, tip))
+    return out
+
+
+def test_tracks_the_rotation_sequence():
+    poses = sequence_poses("rotation")[:90]
+    res = _track(poses)
+    assert all(s.hand_found for s, _, _ in res)
+    assert np.mean([e for _, e, _ in res]) < 4.0
+    g = np.array([np.degrees(np.abs(s.pose.rotation - p.rotation)) for (s, _, _), p in zip(res, poses)])
+    assert np.mean(g.max(1) < 5.0) > 0.8
+
+
+def test_left_hand_sequence():
+    res = _track(sequence_poses("abduction")[:60], hand="left")
+    assert all(s.hand_found for s, _, _ in res)
+    assert np.mean([e for _, e, _ in res]) < 6.0
+    assert np.median([t for _, _, t in res]) < 0.02
+
+
+def test_restarts_when_the_hand_comes_back():
+    # the hand leaves the view for 20 frames: nothing is reported meanwhile, and within 5
+    # frames of its return the tracker has started again and fits it
+    poses = sequence_poses("single-finger")[:70]
+    blank = set(range(25, 45))
+    res = _track(poses, blank=blank)
+    assert not any(res[i][0].hand_found for i in blank)
+    back = res[45:50]
+    assert back[0][0].hand_found and back[0][0].initialized
+    assert min(t for _, _, t in back) < 0.02 and min(e for _, e, _ in back) < 8.0
+
+
+def test_wrong_frame_size_is_a_clear_error():
+    with Tracker(K) as tr, pytest.raises(ValueError, match="320 x 240"):
+        tr.update(np.zeros((100, 100)))
+
+
+@pytest.mark.slow
+def test_track_cli_skips_corrupt_frames(tmp_path):
+    rec = tmp_path / "rec"
+    render_sequence(sequence_poses("abduction")[:24], rec, noise="kinect")
+    for i in (10, 11):
+        p = rec / "depth" / f"{i:06d}.png"
+        p.write_bytes(p.read_bytes()[:200])          # truncated PNGs in the middle
+    out = tmp_path / "t.jsonl"
+    r = subprocess.run([sys.executable, "-m", "tracker", "track", str(rec), "--out", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    warnings = [l for l in r.stderr.splitlines() if l.startswith("warning:")]
+    assert len(warnings) == 2 and "000010.png" in warnings[0] and "000011.png" in warnings[1]
+    track = read_track(out)
+    assert [t["frame"] for t in track] == list(range(24))
+    assert [t["frame"] for t in track if "skipped" in t] == [10, 11]
+    assert sum(t["hand_found"] for t in track) == 22
+    # the rest is tracked: the metrics of eval over the readable frames
+    from tracker.io import RecordingReader
+
+    res, per = evaluate(track, RecordingReader(rec).ground_truth())
+    assert res["local_pose_error_deg"] < 6.0
+    assert res["fingertips_found_pct"] > 80.0
+    line = json.loads(out.read_text().splitlines()[0])
+    assert set(line) >= {"frame", "t", "hand_found", "palm_center", "global_rotation_deg", "angles_deg",
+                         "fingertips", "fingertips_px", "model_fingertips", "timing_ms"}
+    # never overwritten without asking
+    r = subprocess.run([sys.executable, "-m", "tracker", "track", str(rec), "--out", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 1 and "refusing to overwrite" in r.stderr and len(r.stderr.splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_track_cli_on_the_sr305_frames(tmp_path):
+    from tests.conftest import SHARED_DATA
+
+    sr305 = SHARED_DATA / "sr305-open-hand"
+    # 640 x 480 real frames: tracked at 320 x 240, pixels given back at 640 x 480
+    out = tmp_path / "t.jsonl"
+    r = subprocess.run([sys.executable, "-m", "tracker", "track", str(sr305), "--out", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    track = read_track(out)
+    assert len(track) == 8 and all(t["hand_found"] for t in track)
+    for t in track:
+        for uv in t["fingertips_px"].values():
+            assert uv is None or (0 <= uv[0] < 640 and 0 <= uv[1] < 480)
