@@ -1,4 +1,4 @@
-"""Regenerate the pictures under docs/ for the foundation: the hand model and the sequences.
+"""Regenerate the pictures under docs/: the hand model, the sequences, the SR305 frames.
 
     .venv/bin/python scripts/make_docs_pictures.py
 """
@@ -105,10 +105,43 @@ def sr305_detection_picture(out: Path) -> None:
     viz.save_png(out, viz.grid(tiles, columns=4))
 
 
+def sr305_tracking_picture(out: Path) -> None:
+    """The tracker on the 8 real SR305 frames: the fitted model's skeleton over the depth,
+    detected fingertips as dots, annotated true tips as crosses."""
+    import json
+
+    import cv2
+
+    from tracker.camera import project
+    from tracker.io import RecordingReader
+    from tracker.pipeline import Tracker
+
+    rec = RecordingReader(ROOT.parent / "shared" / "data" / "sr305-open-hand")
+    truth = json.loads((ROOT / "tests" / "data" / "sr305_annotations.json").read_text())["frames"]
+    tiles = []
+    with Tracker(rec.intrinsics, hand="right") as tr:
+        for i in range(len(rec)):
+            d = rec.depth_mm(i)
+            s = tr.update(d)
+            img = np.ascontiguousarray(viz.depth_image(d, span_mm=350))
+            for uv in truth[str(i)]["fingertips"].values():
+                u, v = (int(round(x)) for x in uv)
+                cv2.drawMarker(img, (u, v), (255, 255, 255), cv2.MARKER_CROSS, 14, 2)
+            if s.hand_found:
+                img = viz.draw_skeleton(img, project(tr.model.forward(s.pose).joints, rec.intrinsics), 2)
+                img = viz.draw_fingertips(img, s.fingertips_px, radius=5)
+            n = sum(v is not None for v in s.fingertips.values())
+            tiles.append(viz.caption(cv2.resize(img, (480, 360), interpolation=cv2.INTER_AREA),
+                                     f"frame {i}: {n} fingertips found" if s.hand_found else f"frame {i}: no hand"))
+    viz.save_png(out, viz.grid(tiles, columns=4))
+
+
 if __name__ == "__main__":
     docs = ROOT / "docs"
     docs.mkdir(exist_ok=True)
     hand_model_picture(docs / "hand_model.png")
     sequences_picture(docs / "synthetic_sequences.png")
     sr305_detection_picture(docs / "sr305_detection.png")
-    print("wrote docs/hand_model.png, docs/synthetic_sequences.png, docs/sr305_detection.png")
+    sr305_tracking_picture(docs / "sr305_tracking.png")
+    print("wrote docs/hand_model.png, docs/synthetic_sequences.png, docs/sr305_detection.png, "
+          "docs/sr305_tracking.png")
