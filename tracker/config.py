@@ -108,8 +108,10 @@ class FingertipConfig:
     grid_step: int = 1
     #: edge weight factor beta across two parts (1 inside a part)
     beta_across: float = 10.0
-    #: K, the number of geodesic-extremum passes (K >= 5)
+    #: K, the number of geodesic-extremum passes (K >= 5): at least min_passes, then until
+    #: every finger has a named candidate, at most passes (min_passes = passes: a fixed K)
     passes: int = 10
+    min_passes: int = 5
     #: path reweighting: shortcut weight alpha1 * d_g, and f_s(d_g) = alpha2
     alpha1: float = 0.6
     alpha2: float = 0.3

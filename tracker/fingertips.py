@@ -25,10 +25,11 @@ from scipy.spatial.distance import cdist
 
 from .config import FingertipConfig
 from .detect import Detection
-from .graph import pixel_graph
+from .graph import SearchGraph, pixel_graph, point_graph
 from .model import FINGERS, LABELS, HandModel, HandShape
 
 _N_LABELS = 8
+_FINGER_LABELS = [LABELS[f] for f in FINGERS]
 
 
 @dataclass
@@ -39,6 +40,8 @@ class Candidate:
     geodesic: float            # first-pass geodesic distance from the palm centre (m)
     path: np.ndarray           # vertex ids from the palm centre to the candidate
     labels: np.ndarray         # (8,) label distribution along the path (smoothed)
+    finger: str | None = None  # its name, when it ends on the finger that dominates its path
+    share: float = 0.0         # share of the path's tail on that finger
 
 
 @dataclass
@@ -148,22 +151,24 @@ class FingertipDetector:
         """
         cfg = self.cfg
         t0 = time.perf_counter()
-        v, u = det.pixels.T
-        pts_img = np.zeros(det.mask.shape + (3,))
-        pts_img[v, u] = det.points
         # beyond the paper: the graph may be built on every s-th pixel (s = grid_step), the
         # 8-neighbourhood then spanning s pixels; vertex pixels are reported at full resolution
         s = max(1, int(cfg.grid_step))
-        g = pixel_graph(det.mask[::s, ::s], pts_img[::s, ::s], cfg.tau_m * self.scale * s)
-        g.pixels = g.pixels * s
+        if s == 1:
+            g = point_graph(det.pixels, det.points, det.mask.shape, cfg.tau_m * self.scale)
+        else:
+            v, u = det.pixels.T
+            pts_img = np.zeros(det.mask.shape + (3,))
+            pts_img[v, u] = det.points
+            g = pixel_graph(det.mask[::s, ::s], pts_img[::s, ::s], cfg.tau_m * self.scale * s)
+            g.pixels = g.pixels * s
         lab = labels[g.pixels[:, 0], g.pixels[:, 1]].astype(np.int64)
-        beta = np.where(lab[g.i] == lab[g.j], 1.0, cfg.beta_across)
-        I, J, W = g.i, g.j, g.length * beta
-        n = len(g.pixels)
+        # beta: 1 inside a part, beta_across between two (cells without an edge stay inf)
+        w8 = np.where(lab[:, None] == lab[g.neighbours], g.lengths8, cfg.beta_across * g.lengths8)
         src = g.nearest_vertex(det.palm_px)
-        I, J, W = self._connect(g.points, I, J, W, n, src)
+        graph = self._connect(g, w8, src, cfg.passes)
         t1 = time.perf_counter()
-        cands = self._candidates(g.points, I, J, W, n, src, lab, reweight)
+        cands = self._candidates(graph, g.points, src, lab, reweight)
         t2 = time.perf_counter()
         clusters, tips = self._select(cands, g, lab, cluster)
         t3 = time.perf_counter()
@@ -173,81 +178,111 @@ class FingertipDetector:
 
     # ---- graph connectivity
     @staticmethod
-    def _connect(points, I, J, W, n, src):
-        """Join every connected component to the palm centre's by its nearest vertices."""
-        m = sp.csr_matrix((W, (I, J)), shape=(n, n))
-        ncomp, comp = connected_components(m, directed=False)
-        if ncomp == 1:
-            return I, J, W
+    def _connect(g, w8: np.ndarray, src: int, slots: int) -> SearchGraph:
+        """The search graph of ``g`` with weights ``w8``, every connected component joined to
+        the palm centre's by its nearest vertices; ``slots`` spare edges for the shortcuts."""
+        graph = SearchGraph(g.neighbours, w8, src, slots)
+        # on the symmetric matrix, strong components are the connected components (the
+        # super-source is one of its own)
+        _, comp = connected_components(graph.matrix, directed=True, connection="strong")
+        comp = comp[:-1]
         main = comp == comp[src]
-        tree = cKDTree(points[main])
+        if main.all():
+            return graph
+        points = g.points
+        tree = cKDTree(points[main], balanced_tree=False, compact_nodes=False)
         main_ids = np.flatnonzero(main)
-        d, idx = tree.query(points[~main])
         other_ids = np.flatnonzero(~main)
         oc = comp[~main]
+        # nearest main vertex of every other vertex; a search bounded by r is much faster, and
+        # exact for a component with a vertex closer than r (its nearest pair); the others are
+        # searched again with a larger bound
+        d = np.full(len(other_ids), np.inf)
+        idx = np.zeros(len(other_ids), np.int64)
+        todo = np.arange(len(other_ids))
+        for r in (0.01, 0.03, np.inf):
+            d[todo], idx[todo] = tree.query(points[other_ids[todo]], distance_upper_bound=r)
+            done = np.zeros(comp.max() + 1, bool)
+            done[oc[todo][np.isfinite(d[todo])]] = True
+            todo = todo[~done[oc[todo]]]
+            if not todo.size:
+                break
+        idx = np.minimum(idx, len(main_ids) - 1)     # (inf distances: never a component's best)
         # per component, its vertex nearest to the main component
         order = np.lexsort((d, oc))
         first = order[np.r_[True, oc[order][1:] != oc[order][:-1]]]
-        add_i, add_j, add_w = other_ids[first], main_ids[idx[first]], d[first] + 1e-6
-        return np.r_[I, add_i], np.r_[J, add_j], np.r_[W, add_w]
+        extra = (other_ids[first], main_ids[idx[first]], d[first] + 1e-6)
+        return SearchGraph(g.neighbours, w8, src, slots, extra)
 
     # ---- geodesic extrema with path reweighting
-    def _candidates(self, points, I, J, W, n, src, lab, reweight: bool) -> list[Candidate]:
+    def _candidates(self, graph: SearchGraph, points, src: int, lab,
+                    reweight: bool) -> list[Candidate]:
+        """K passes of Dijkstra over ``graph`` (its weights are changed in place): at least
+        min_passes, then until every finger has a named candidate, at most ``passes``."""
         cfg = self.cfg
-        W = W.astype(np.float64).copy()
-        extra_i, extra_j, extra_w = [], [], []
         cands: list[Candidate] = []
         first_dist = None
-        for _ in range(cfg.passes):
-            m = sp.csr_matrix((np.r_[W, extra_w], (np.r_[I, extra_i], np.r_[J, extra_j])),
-                              shape=(n, n))
-            dist, pred = dijkstra(m, directed=False, indices=src, return_predecessors=True)
+        fs = np.ones(graph.n)
+        names = set()
+        for k in range(cfg.passes):
+            dist, pred = graph.search()
             if first_dist is None:
                 first_dist = dist
-            score = np.where(np.isfinite(dist), dist, -1.0)
-            c = int(np.argmax(score))
-            if score[c] <= 0:
+            c = int(np.argmax(np.where(np.isfinite(dist), dist, -1.0)))
+            d_g = dist[c]
+            if not d_g > 0:
                 break
             path = [c]
-            while path[-1] != src and pred[path[-1]] >= 0:
-                path.append(int(pred[path[-1]]))
+            p = pred[c]
+            while 0 <= p < graph.n:
+                path.append(p)
+                p = pred[p]
+            if path[-1] != src:          # reached by a shortcut
+                path.append(src)
             path = np.array(path[::-1])
-            hist = np.bincount(lab[path], minlength=_N_LABELS).astype(float) + cfg.label_smoothing
-            cands.append(Candidate(vertex=c, geodesic=float(first_dist[c]), path=path,
-                                   labels=hist / hist.sum()))
-            d_g = dist[c]
-            extra_i.append(src)                                  # 1. the shortcut edge
-            extra_j.append(c)
+            hist = np.bincount(lab[path], minlength=_N_LABELS) + cfg.label_smoothing
+            cand = Candidate(vertex=c, geodesic=float(first_dist[c]), path=path,
+                             labels=hist / hist.sum())
+            self._name(cand, points, lab)
+            cands.append(cand)
+            names.add(cand.finger)
+            if k + 1 >= cfg.min_passes and len(names - {None}) == len(FINGERS):
+                break
             if not reweight:    # the original method of [16]: a zero-cost edge, nothing else
-                extra_w.append(1e-9)
+                graph.set_slot(c, 1e-9)
                 continue
-            extra_w.append(cfg.alpha1 * d_g)
-            fs = np.ones(n)                                      # 2. shrink along the path
-            fs[path] = biquadratic_shrink(dist[path], d_g, cfg.alpha2)
-            W *= np.minimum(fs[I], fs[J])
+            graph.set_slot(c, cfg.alpha1 * d_g)                 # 1. the shortcut edge
+            fs[path] = biquadratic_shrink(dist[path], d_g, cfg.alpha2)   # 2. shrink the path
+            graph.scale_incident(fs, path)
+            fs[path] = 1.0
         return cands
 
     # ---- clustering and naming
+    def _name(self, c: Candidate, points: np.ndarray, g_lab: np.ndarray) -> None:
+        """Name ``c`` by the label dominating its path, if it ends on that finger."""
+        cfg = self.cfg
+        name = FINGERS[int(np.argmax(c.labels[_FINGER_LABELS]))]     # the dominating label
+        label = LABELS[name]
+        # the tip end of the path must be that finger: a curled finger's or the wrist's
+        # extremum ends on palm or forearm
+        on = g_lab[c.path] == label
+        n_tail = len(c.path) - int(len(c.path) * (1 - cfg.tail_share))
+        share = float(on[len(on) - n_tail:].mean()) if n_tail else 0.0
+        if c.geodesic < cfg.min_reach_m * self.scale or share < cfg.min_label_share:
+            return
+        # beyond the paper: the stretch of path on the finger must be a good part of the
+        # finger's length; a curled finger shows a foreshortened stub ending at a knuckle
+        both = on[1:] & on[:-1]
+        seg = points[c.path[1:][both]] - points[c.path[:-1][both]]
+        finger_len = float(np.sqrt((seg * seg).sum(1)).sum())
+        if finger_len >= cfg.min_finger_share * self.finger_lengths[name]:
+            c.finger, c.share = name, share
+
     def _select(self, cands: list[Candidate], g, g_lab: np.ndarray, cluster: bool):
-        """Name the candidates, drop those that end on no finger, cluster, keep the farthest."""
+        """Cluster the named candidates, keep the farthest of each cluster."""
         cfg = self.cfg
         clusters = np.full(len(cands), -1)
-        named = []                         # (candidate index, finger, tail share)
-        for i, c in enumerate(cands):
-            finger_probs = c.labels[[LABELS[f] for f in FINGERS]]
-            name = FINGERS[int(np.argmax(finger_probs))]           # the label dominating the path
-            # the tip end of the path must be that finger: a curled finger's or the wrist's
-            # extremum ends on palm or forearm
-            tail = c.path[int(len(c.path) * (1 - cfg.tail_share)):]
-            share = float(np.mean(g_lab[tail] == LABELS[name])) if len(tail) else 0.0
-            # beyond the paper: the stretch of path on the finger must be a good part of the
-            # finger's length; a curled finger shows a foreshortened stub ending at a knuckle
-            on = g_lab[c.path] == LABELS[name]
-            seg = np.linalg.norm(np.diff(g.points[c.path], axis=0), axis=1)
-            finger_len = float(seg[on[1:] & on[:-1]].sum())
-            if c.geodesic >= cfg.min_reach_m * self.scale and share >= cfg.min_label_share and \
-                    finger_len >= cfg.min_finger_share * self.finger_lengths[name]:
-                named.append((i, name, share))
+        named = [(i, c.finger, c.share) for i, c in enumerate(cands) if c.finger is not None]
         if not named:
             return clusters, {}
         idx = [i for i, _, _ in named]
