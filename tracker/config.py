@@ -145,7 +145,7 @@ class PoseConfig:
     prior_weight: float = 1e-5
     #: "ours": weight of the labelled finger points (mean squared distance to the phalanx
     #: surfaces, m^2), their cap, and how many points per finger are used
-    points_weight: float = 0.5
+    points_weight: float = 10.0
     point_truncation_m: float = 0.015
     max_finger_points: int = 24
     min_finger_points: int = 8

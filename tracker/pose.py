@@ -61,6 +61,30 @@ def rotation_from_vectors(normal: np.ndarray, direction_uv: np.ndarray,
     return np.clip(np.array([rx, ry, rz]), lim[:, 0], lim[:, 1])
 
 
+def forearm_axis(det, band: tuple[float, float] = (1.4, 4.0)) -> np.ndarray:
+    """Unit image direction (du, dv) of the forearm, from the palm toward the elbow.
+
+    The principal axis of the forearm pixels (the detected object beyond the hand region, in
+    a band of palm radii around the palm), so that an off-centre palm circle does not tilt
+    it; the detector's palm-to-forearm direction when too few forearm pixels are seen.
+    """
+    d0 = np.asarray(det.forearm_dir, float)
+    if det.object_mask is None or det.mask is None:
+        return d0
+    v, u = np.nonzero(det.object_mask & ~det.mask)
+    off = np.stack([u - det.palm_px[0], v - det.palm_px[1]], 1)
+    r = np.linalg.norm(off, axis=1)
+    sel = (r > band[0] * det.palm_radius_px) & (r < band[1] * det.palm_radius_px) & (off @ d0 > 0)
+    if sel.sum() < 30:
+        return d0
+    x = off[sel] - off[sel].mean(0)
+    w, V = np.linalg.eigh(x.T @ x)
+    if w[1] < 2.0 * w[0]:                     # not elongated: no clear axis
+        return d0
+    a = V[:, 1]
+    return a if a @ d0 > 0 else -a
+
+
 # --------------------------------------------------------------------------- finger chains
 
 class FingerChains:
@@ -358,7 +382,7 @@ class PoseEstimator:
         lim = self.limits_deg
         fa = self.model.table.raw["forearm"]
         axis = np.array([fa["start"], fa["end"]], float) * self.model.shape.scale
-        du, dv = -np.asarray(det.forearm_dir, float)           # forearm -> palm, in the image
+        du, dv = -forearm_axis(det)                            # forearm -> palm, in the image
         a_obs = np.arctan2(-du, -dv)
         for _ in range(iterations):
             R = euler_to_matrix(*rotation_from_vectors(normal, np.array([-np.sin(rz), -np.cos(rz)]), lim))
