@@ -1,0 +1,143 @@
+"""Every tunable constant of the instrument, in one place (lengths in metres, times in seconds).
+
+Each part takes its own section (:class:`GestureConfig`, :class:`WaterConfig`, ...);
+:class:`AppConfig` gathers them. The gesture defaults were tuned with
+``python -m app.gestures bench`` on the real tracker (see the README).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+#: the five notes, one per finger (a major pentatonic scale), as MIDI numbers
+NOTE_NAMES = ("C5", "D5", "E5", "G5", "A5")
+NOTE_MIDI = (72, 74, 76, 79, 81)
+
+
+@dataclass(frozen=True)
+class GestureConfig:
+    """The per-finger sudden-flexion recognizer (:mod:`app.gestures`)."""
+
+    #: the flexion is the fingertip's displacement toward the palm over this window
+    window_s: float = 0.15
+    #: displacement (along the finger's flexion direction, hand frame) that fires a note, at
+    #: sensitivity 1; the threshold is this divided by the sensitivity
+    threshold_m: float = 0.04
+    #: a flexion starts from a finger within this of straight (flexion 0); a bent finger's
+    #: tracking jitters, so rises from there play nothing
+    start_open_m: float = 0.04
+    #: the frame before the firing one must already have risen this share of the threshold
+    #: (a one-frame spike of the tracker fires nothing)
+    confirm_fraction: float = 0.4
+    #: another fingertip moving (in 3D, hand frame, over the window) more than this share of
+    #: the firing finger's displacement, and more than others_floor_m, means a grasp, a bad
+    #: hand frame or a neighbour dragged along by a flexion that just played
+    others_ratio: float = 0.8
+    others_floor_m: float = 0.02
+    #: a palm moving or turning faster than this is a tracking failure: no notes for a while
+    max_palm_speed_mps: float = 1.0
+    max_palm_turn_dps: float = 500.0
+    palm_holdoff_s: float = 0.3
+    #: after a note the finger re-arms once it has come back this share of its flexion ...
+    rearm_fraction: float = 0.5
+    #: ... or after this long bent (it still needs a new sudden flexion to fire)
+    rearm_timeout_s: float = 2.5
+    #: shortest time between two notes of one finger
+    refractory_s: float = 0.15
+    #: closing speed (m/s) that gives velocity 1, and the quietest velocity of a note
+    velocity_full_mps: float = 1.0
+    velocity_min: float = 0.2
+    #: how much trajectory is kept, and a frame gap longer than this restarts it
+    history_s: float = 0.6
+    max_gap_s: float = 0.3
+    #: fingertips farther than this from the palm centre are tracking errors (m)
+    max_tip_distance_m: float = 0.25
+    #: which fingertips: "auto" (detected when present, else the fitted model's), "model"
+    #: or "detected"
+    tip_source: str = "auto"
+    #: the sensitivity slider's range and default
+    sensitivity: float = 1.0
+    sensitivity_range: tuple[float, float] = (0.5, 2.0)
+
+
+@dataclass(frozen=True)
+class WaterConfig:
+    """The water surface: a damped 2D wave equation on a square grid (:mod:`app.water`)."""
+
+    #: grid points per side and the side of the square pool (m, display units)
+    n: int = 56
+    size: float = 1.0
+    #: wave speed (m/s) and damping rate (1/s)
+    wave_speed: float = 0.45
+    damping: float = 0.9
+    #: extra damping near the rim (1/s) over this share of the pool, so waves fade, not bounce
+    rim_damping: float = 6.0
+    rim_width: float = 0.08
+    #: CFL safety factor (explicit scheme stable for c dt / h < 1 / sqrt(2))
+    cfl: float = 0.5
+    #: longest time advanced in one call (s); longer frame gaps are dropped, not simulated
+    max_step_s: float = 0.25
+    #: a note of velocity 1 raises the surface this much, in a bump of this radius (m)
+    strike_height: float = 0.06
+    strike_radius: float = 0.035
+    #: the oscillators sit on an arc of this radius, centred below the pool's centre
+    arc_radius: float = 0.36
+    arc_center_y: float = -0.18
+    arc_span_deg: float = 120.0
+    #: an oscillator's glow after a strike fades with this time constant (s)
+    glow_decay_s: float = 0.35
+
+
+@dataclass(frozen=True)
+class SoundConfig:
+    """Sound on this machine (sounddevice) and in the browser (:mod:`app.sound`)."""
+
+    samplerate: int = 44100
+    #: output block size of the local stream (frames) and its latency hint
+    blocksize: int = 512
+    latency: str = "low"
+    #: at most this many notes sound at once (the oldest stops)
+    max_voices: int = 12
+    volume: float = 0.8
+
+
+@dataclass(frozen=True)
+class SourceConfig:
+    """Depth sources (:mod:`app.sources`)."""
+
+    #: the tracker's resolution; every source is cropped and scaled to it
+    width: int = 320
+    height: int = 240
+    #: the OAK-D device search and connection must finish within these (s)
+    camera_search_s: float = 3.0
+    camera_connect_s: float = 15.0
+    #: depth size requested from the OAK-D (aligned to its colour camera)
+    camera_size: tuple[int, int] = (640, 400)
+    camera_fps: float = 30.0
+    #: the synthetic hand's frame rate (virtual time per frame)
+    synthetic_fps: float = 30.0
+
+
+@dataclass(frozen=True)
+class UIConfig:
+    """The viser page (:mod:`app.ui`)."""
+
+    #: scene updates per second pushed to the browsers
+    update_hz: float = 15.0
+    #: notes shown in the note log
+    log_lines: int = 12
+    #: the hand point cloud is thinned to at most this many points
+    max_points: int = 2500
+    #: the browser feed keeps the last notes for late pollers
+    feed_length: int = 16
+
+
+@dataclass(frozen=True)
+class AppConfig:
+    """All sections together."""
+
+    gestures: GestureConfig = field(default_factory=GestureConfig)
+    water: WaterConfig = field(default_factory=WaterConfig)
+    sound: SoundConfig = field(default_factory=SoundConfig)
+    sources: SourceConfig = field(default_factory=SourceConfig)
+    ui: UIConfig = field(default_factory=UIConfig)

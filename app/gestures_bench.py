@@ -1,0 +1,233 @@
+"""The gesture benchmark: ``python -m app.gestures bench [--json FILE]``.
+
+Scripted performances (:func:`app.performance.benchmark_performances`) are rendered to depth
+with Kinect-class noise, tracked by the real :class:`tracker.pipeline.Tracker`, and fed to the
+:class:`~app.gestures.GestureRecognizer`. The notes are matched to the performance's known flex
+events (same finger, within ``MATCH_WINDOW_S`` of the flexion's start): precision is the share
+of notes that match an event, recall the share of events that got a note, and the delay runs
+from the start of the flexion to the frame that fired the note. Slow flexions and whole-hand
+moves are in the performances but expect no note. The same performances with the ground-truth
+fingertips (no tracker) are scored too, as a reference for the recognizer alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+#: a note counts for an event if it comes this soon after the flexion's start (s)
+MATCH_WINDOW_S = 0.45
+#: and not more than this before it (the frame quantization)
+MATCH_EARLY_S = 0.05
+FPS = 30.0
+
+
+@dataclass
+class Score:
+    """Matched notes and events of one or more performances."""
+
+    events: int = 0
+    notes: int = 0
+    matched: int = 0
+    delays_s: list = field(default_factory=list)
+    false_notes: list = field(default_factory=list)     # (performance, finger, t)
+    missed: list = field(default_factory=list)          # (performance, finger, t)
+
+    def add(self, other: "Score") -> None:
+        self.events += other.events
+        self.notes += other.notes
+        self.matched += other.matched
+        self.delays_s += other.delays_s
+        self.false_notes += other.false_notes
+        self.missed += other.missed
+
+    @property
+    def precision(self) -> float:
+        return self.matched / self.notes if self.notes else 1.0
+
+    @property
+    def recall(self) -> float:
+        return self.matched / self.events if self.events else 1.0
+
+    @property
+    def median_delay_ms(self) -> float:
+        return float(np.median(self.delays_s) * 1e3) if self.delays_s else float("nan")
+
+    def to_json(self) -> dict:
+        d = np.asarray(self.delays_s) * 1e3
+        return {"events": self.events, "notes": self.notes, "matched": self.matched,
+                "precision": round(self.precision, 4), "recall": round(self.recall, 4),
+                "median_delay_ms": round(self.median_delay_ms, 1),
+                "p90_delay_ms": round(float(np.percentile(d, 90)), 1) if d.size else None,
+                "false_notes": [list(x) for x in self.false_notes],
+                "missed": [list(x) for x in self.missed]}
+
+
+def score(name: str, expected, notes) -> Score:
+    """Match ``notes`` to the ``expected`` FlexEvents one to one (earliest note first)."""
+    s = Score(events=len(expected), notes=len(notes))
+    used = set()
+    for e in expected:
+        best = None
+        for k, n in enumerate(notes):
+            if k in used or n.finger != e.finger:
+                continue
+            if e.t - MATCH_EARLY_S <= n.t <= e.t + MATCH_WINDOW_S:
+                best = k
+                break
+        if best is None:
+            s.missed.append((name, e.finger, round(e.t, 3)))
+        else:
+            used.add(best)
+            s.matched += 1
+            s.delays_s.append(max(notes[best].t - e.t, 0.0))
+    s.false_notes = [(name, n.finger, round(n.t, 3)) for k, n in enumerate(notes) if k not in used]
+    return s
+
+
+def truth_states(perf, model) -> list:
+    """HandState-like objects holding the true pose and fingertips of every frame."""
+    out = []
+    for pose in perf.poses(FPS):
+        tips = model.forward(pose).fingertips
+        d = {f: tips[i] for i, f in enumerate(("thumb", "index", "middle", "ring", "pinky"))}
+        out.append(SimpleNamespace(hand_found=True, pose=pose, fingertips=d, model_fingertips=d))
+    return out
+
+
+def tracked_states(perf, hand: str = "right", seed: int = 0, progress=None):
+    """Render ``perf`` with Kinect noise and run the real tracker; (states, tracker ms)."""
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    from tracker.camera import Intrinsics
+    from tracker.model import HandModel, HandShape
+    from tracker.pipeline import Tracker
+    from tracker.render import Renderer
+    from tracker.synth import BACKGROUND_MM, KinectNoise
+
+    K = Intrinsics.kinect_qvga()
+    poses = perf.poses(FPS)
+    rng = np.random.default_rng(seed)
+    noise = KinectNoise()
+    states, ms = [], []
+    frames = range(len(poses))
+    with Renderer(K, HandModel(HandShape(hand=hand)), background_mm=BACKGROUND_MM) as renderer, \
+            Tracker(K, hand=hand, fps=FPS) as tracker:
+        for i in (progress(frames) if progress else frames):
+            depth = noise.apply(renderer.render(poses[i], with_points=False).depth_mm, rng)
+            t0 = time.perf_counter()
+            st = tracker.update(depth, t=i / FPS)
+            ms.append((time.perf_counter() - t0) * 1e3)
+            st.labels = st.points = st.detection = st.tips = None      # keep memory small
+            states.append(st)
+    return states, ms
+
+
+def recognize(states, config=None, model=None) -> list:
+    """Run a fresh recognizer over a performance's states (frame i at t = i / FPS)."""
+    from .config import GestureConfig
+    from .gestures import GestureRecognizer, observe
+
+    config = config or GestureConfig()
+    rec = GestureRecognizer(config, model)
+    notes = []
+    for i, st in enumerate(states):
+        notes += rec.update(observe(i / FPS, st, config.tip_source))
+    return notes
+
+
+def run(performances=None, with_tracker: bool = True, progress=None) -> dict:
+    """Score every performance; returns the JSON report."""
+    from tracker.model import HandModel
+
+    from .performance import benchmark_performances
+
+    performances = performances or benchmark_performances()
+    model = HandModel()
+    report = {"fps": FPS, "match_window_s": MATCH_WINDOW_S, "performances": {}}
+    totals = {"truth": Score(), "tracker": Score()}
+    tracker_ms = []
+    for perf in performances:
+        entry = {"frames": int(round(perf.duration * FPS)), "expected_notes": len(perf.expected)}
+        sc = score(perf.name, perf.expected, recognize(truth_states(perf, model), model=model))
+        totals["truth"].add(sc)
+        entry["truth"] = sc.to_json()
+        if with_tracker:
+            states, ms = tracked_states(perf, progress=progress)
+            tracker_ms += ms
+            sc = score(perf.name, perf.expected, recognize(states, model=model))
+            totals["tracker"].add(sc)
+            entry["tracker"] = sc.to_json()
+            entry["hand_found"] = round(float(np.mean([s.hand_found for s in states])), 4)
+        report["performances"][perf.name] = entry
+    report["truth"] = totals["truth"].to_json()
+    if with_tracker:
+        report["tracker"] = totals["tracker"].to_json()
+        report["tracker_ms_median"] = round(float(np.median(tracker_ms)), 1)
+        # a live note also waits for the frame's own tracking
+        report["tracker"]["median_delay_live_ms"] = round(
+            report["tracker"]["median_delay_ms"] + report["tracker_ms_median"], 1)
+    return report
+
+
+def _table(report: dict) -> str:
+    rows = ["| fingertips | performance | events | notes | precision | recall | median delay |",
+            "| --- | --- | --- | --- | --- | --- | --- |"]
+    for kind in ("tracker", "truth"):
+        if kind not in report:
+            continue
+        for name, e in list(report["performances"].items()) + [("all", {kind: report[kind]})]:
+            s = e[kind]
+            label = "real tracker" if kind == "tracker" else "ground truth"
+            rows.append(f"| {label} | {name} | {s['events']} | {s['notes']} | "
+                        f"{100 * s['precision']:.1f} % | {100 * s['recall']:.1f} % | "
+                        f"{s['median_delay_ms']:.0f} ms |")
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m app.gestures",
+        description="Gesture benchmark: scripted performances through the real tracker.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    b = sub.add_parser("bench", help="render, track and recognize the scripted performances "
+                                     "(about 4 minutes on 2 cores)")
+    b.add_argument("--json", metavar="FILE", help="also write the full report as JSON")
+    b.add_argument("--truth-only", action="store_true",
+                   help="only the ground-truth fingertips (seconds; no tracker)")
+    args = parser.parse_args(argv)
+    from tqdm import tqdm
+
+    t0 = time.time()
+    report = run(with_tracker=not args.truth_only,
+                 progress=lambda it: tqdm(it, desc="tracking", unit="frame", leave=False, disable=None))
+    report["seconds"] = round(time.time() - t0, 1)
+    print(_table(report))
+    if "tracker" in report:
+        r = report["tracker"]
+        print(f"\nreal tracker: precision {100 * r['precision']:.1f} %, recall {100 * r['recall']:.1f} %, "
+              f"median delay {r['median_delay_ms']:.0f} ms from the flexion's start "
+              f"(+ {report['tracker_ms_median']:.0f} ms tracking per frame live); "
+              f"{report['seconds']:.0f} s")
+        for what in ("false_notes", "missed"):
+            if r[what]:
+                print(f"{what.replace('_', ' ')}: " + ", ".join(f"{p} {f} @{t:.2f}s" for p, f, t in r[what]))
+    if args.json:
+        try:
+            Path(args.json).write_text(json.dumps(report, indent=1) + "\n")
+        except OSError as e:
+            print(f"python -m app.gestures bench: error: {args.json}: cannot write ({e.strerror})",
+                  file=sys.stderr)
+            return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
