@@ -160,8 +160,9 @@ class PoseConfig:
     #: fingertip and this far short of it along the finger (measured on synthetic sequences)
     tip_depth_offset_m: float = 0.0027
     tip_along_offset_m: float = 0.002
-    #: "paper": a finger whose tip is not found moves this share of the way per frame toward
-    #: the curled free angles (flex0, abd0, flex1 in degrees, FINGERS order)
+    #: a finger with nothing to fit (no tip; "ours": no labelled points either) moves this
+    #: share of the way per frame toward the curled free angles (flex0, abd0, flex1 in
+    #: degrees, FINGERS order)
     curl_rate: float = 0.3
     curled_free_deg: tuple = ((38.0, 12.0, 45.0), (82.0, 0.0, 98.0), (82.0, 0.0, 98.0),
                               (82.0, 0.0, 98.0), (82.0, 0.0, 98.0))

@@ -366,8 +366,9 @@ class PoseEstimator:
             points = {f: det.points[lab == FINGER_LABEL[f]] for f in FINGERS}
             tips = self._tip_targets(tips, previous)
         angles, fitted = self.solve_fingers(pose, tips, points, prior)
-        if mode == "paper":
-            # a finger without a tip is curled (its tip hidden): let it flex rather than freeze
+        if any(v == "predicted" for v in fitted.values()):
+            # a finger with nothing to fit (no tip; in "ours" not even labelled points) is
+            # curled, its tip hidden: let it flex toward a curl rather than freeze
             ch = self.chains
             free = ch.free_of(angles)
             flexed = np.clip(np.radians(np.asarray(cfg.curled_free_deg)), ch.lo, ch.hi)
