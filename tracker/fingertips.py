@@ -91,12 +91,21 @@ def hausdorff(a: np.ndarray, b: np.ndarray, symmetric: bool = False) -> float:
     return float(max(H[0, 1], H[1, 0]) if symmetric else min(H[0, 1], H[1, 0]))
 
 
-def directed_hausdorff_matrix(paths: list[np.ndarray]) -> np.ndarray:
-    """H[a, b] = max over points of path a of the distance to the nearest point of path b."""
-    pts = np.vstack(paths)
+def directed_hausdorff_matrix(paths: list[np.ndarray], points: np.ndarray | None = None) -> np.ndarray:
+    """H[a, b] = max over points of path a of the distance to the nearest point of path b.
+
+    ``paths`` are point arrays, or vertex ids into ``points``: then each vertex shared by
+    several paths (the stretch near the palm centre) is measured once.
+    """
     starts = np.cumsum([0] + [len(p) for p in paths[:-1]])
-    nearest = np.minimum.reduceat(cdist(pts, pts), starts, axis=1)       # (N, k)
-    return np.maximum.reduceat(nearest, starts, axis=0)                  # (k, k)
+    if points is None:
+        pts = np.vstack(paths)
+        nearest = np.minimum.reduceat(cdist(pts, pts), starts, axis=1)       # (N, k)
+        return np.maximum.reduceat(nearest, starts, axis=0)                  # (k, k)
+    ids, inv = np.unique(np.concatenate(paths), return_inverse=True)
+    pts = points[ids]
+    nearest = np.minimum.reduceat(cdist(pts, pts)[:, inv], starts, axis=1)   # (U, k)
+    return np.maximum.reduceat(nearest[inv], starts, axis=0)                 # (k, k)
 
 
 def k_medoids(D: np.ndarray, k: int, iterations: int = 20) -> np.ndarray:
@@ -109,19 +118,45 @@ def k_medoids(D: np.ndarray, k: int, iterations: int = 20) -> np.ndarray:
     medoids = [int(np.argmax(D.sum(1)))]
     while len(medoids) < k:
         medoids.append(int(np.argmax(D[:, medoids].min(1))))
+    medoids = np.array(medoids)
+    clusters = np.arange(k)[:, None]
     for _ in range(iterations):
-        assign = np.argmin(D[:, medoids], axis=1)
-        new = []
-        for c in range(k):
-            members = np.flatnonzero(assign == c)
-            if members.size == 0:
-                new.append(medoids[c])
-                continue
-            new.append(int(members[np.argmin(D[np.ix_(members, members)].sum(1))]))
-        if new == medoids:
+        members = np.argmin(D[:, medoids], axis=1)[None, :] == clusters       # (k, n)
+        # each cluster's new medoid: its member of least summed dissimilarity to the others
+        cost = np.where(members[:, None, :], D[None, :, :], 0.0).sum(2)
+        new = np.where(members.any(1), np.where(members, cost, np.inf).argmin(1), medoids)
+        if np.array_equal(new, medoids):
             break
         medoids = new
     return np.argmin(D[:, medoids], axis=1)
+
+
+def _nearest_pairs(g, comp: np.ndarray, main: np.ndarray):
+    """For every connected component but ``main``, its vertex nearest in 3D to a vertex of
+    ``main``, that vertex and their distance: arrays (other, main, distance)."""
+    points = g.points
+    tree = cKDTree(points[main], balanced_tree=False, compact_nodes=False)
+    main_ids = np.flatnonzero(main)
+    other_ids = np.flatnonzero(~main)
+    oc = comp[~main]
+    # nearest main vertex of every other vertex; a search bounded by r is much faster, and
+    # exact for a component with a vertex closer than r (its nearest pair); the others are
+    # searched again with a larger bound
+    d = np.full(len(other_ids), np.inf)
+    idx = np.zeros(len(other_ids), np.int64)
+    todo = np.arange(len(other_ids))
+    for r in (0.02, 0.05, np.inf):
+        d[todo], idx[todo] = tree.query(points[other_ids[todo]], distance_upper_bound=r)
+        done = np.zeros(comp.max() + 1, bool)
+        done[oc[todo][np.isfinite(d[todo])]] = True
+        todo = todo[~done[oc[todo]]]
+        if not todo.size:
+            break
+    idx = np.minimum(idx, len(main_ids) - 1)     # (inf distances: never a component's best)
+    # per component, its vertex nearest to the main component
+    order = np.lexsort((d, oc))
+    first = order[np.r_[True, oc[order][1:] != oc[order][:-1]]]
+    return other_ids[first], main_ids[idx[first]], d[first]
 
 
 class FingertipDetector:
@@ -189,30 +224,9 @@ class FingertipDetector:
         main = comp == comp[src]
         if main.all():
             return graph
-        points = g.points
-        tree = cKDTree(points[main], balanced_tree=False, compact_nodes=False)
-        main_ids = np.flatnonzero(main)
-        other_ids = np.flatnonzero(~main)
-        oc = comp[~main]
-        # nearest main vertex of every other vertex; a search bounded by r is much faster, and
-        # exact for a component with a vertex closer than r (its nearest pair); the others are
-        # searched again with a larger bound
-        d = np.full(len(other_ids), np.inf)
-        idx = np.zeros(len(other_ids), np.int64)
-        todo = np.arange(len(other_ids))
-        for r in (0.01, 0.03, np.inf):
-            d[todo], idx[todo] = tree.query(points[other_ids[todo]], distance_upper_bound=r)
-            done = np.zeros(comp.max() + 1, bool)
-            done[oc[todo][np.isfinite(d[todo])]] = True
-            todo = todo[~done[oc[todo]]]
-            if not todo.size:
-                break
-        idx = np.minimum(idx, len(main_ids) - 1)     # (inf distances: never a component's best)
-        # per component, its vertex nearest to the main component
-        order = np.lexsort((d, oc))
-        first = order[np.r_[True, oc[order][1:] != oc[order][:-1]]]
-        extra = (other_ids[first], main_ids[idx[first]], d[first] + 1e-6)
-        return SearchGraph(g.neighbours, w8, src, slots, extra)
+        a, b, w = _nearest_pairs(g, comp, main)
+        graph.add_edges(a, b, w + 1e-6)
+        return graph
 
     # ---- geodesic extrema with path reweighting
     def _candidates(self, graph: SearchGraph, points, src: int, lab,
@@ -289,7 +303,7 @@ class FingertipDetector:
         k = len(idx)
         if cluster and k > 1:
             P = np.stack([cands[i].labels for i in idx])
-            H = directed_hausdorff_matrix([g.points[cands[i].path] for i in idx])
+            H = directed_hausdorff_matrix([cands[i].path for i in idx], g.points)
             KL = kl_divergence(P[:, None, :], P[None, :, :])              # KL[a, b] = D_KL(a || b)
             # eq. (7), symmetrized for the medoids; D_H as in hausdorff(): the smaller direction
             D = 0.5 * (KL + KL.T) + cfg.hausdorff_weight * np.minimum(H, H.T)
@@ -306,7 +320,7 @@ class FingertipDetector:
             name, share = info[best]
             if name in tips and tips[name].geodesic >= c.geodesic:
                 continue
-            conf = float(share * np.clip(c.geodesic / (cfg.expected_reach_m * self.scale), 0, 1))
+            conf = share * min(max(c.geodesic / (cfg.expected_reach_m * self.scale), 0.0), 1.0)
             tips[name] = Fingertip(finger=name, position=g.points[c.vertex].copy(),
                                    pixel=g.pixels[c.vertex][::-1].astype(float),
                                    geodesic=c.geodesic, confidence=conf,

@@ -19,22 +19,42 @@ from scipy.sparse.csgraph import dijkstra
 OFFSETS_8 = ((0, 1), (1, -1), (1, 0), (1, 1), (-1, -1), (-1, 0), (-1, 1), (0, -1))
 
 
-@dataclass
 class PixelGraph:
-    """Edges (i, j, d) between hand pixels ``pixels`` (row, column), with 3D lengths ``d``.
+    """Edges between hand pixels ``pixels`` (N, 2; row, column) with their 3D lengths.
 
-    The same edges as a table: ``neighbours[v, k]`` is the vertex at offset ``OFFSETS_8[k]``
-    from ``v`` when an edge joins them (-1 otherwise), of 3D length ``lengths8[v, k]``.
+    ``neighbours[v, k]`` is the vertex at offset ``OFFSETS_8[k]`` from ``v`` when an edge
+    joins them (-1 otherwise), of 3D length ``lengths8[v, k]`` (inf otherwise);
+    ``pixel_neighbours`` is the same without the tau cut; ``i``, ``j``, ``length`` list each
+    edge once (computed when first asked for).
     """
 
-    pixels: np.ndarray      # (N, 2)
-    points: np.ndarray      # (N, 3)
-    index: np.ndarray       # (H, W) vertex id of each pixel, -1 elsewhere
-    i: np.ndarray
-    j: np.ndarray
-    length: np.ndarray
-    neighbours: np.ndarray  # (N, 8) int32
-    lengths8: np.ndarray    # (N, 8), inf where there is no edge
+    def __init__(self, pixels: np.ndarray, points: np.ndarray, index: np.ndarray,
+                 neighbours: np.ndarray, lengths8: np.ndarray):
+        self.pixels = pixels        # (N, 2)
+        self.points = points        # (N, 3)
+        self.index = index          # (H, W) vertex id of each pixel, -1 elsewhere
+        self.neighbours = neighbours
+        self.lengths8 = lengths8
+        self.pixel_neighbours = neighbours
+        self._edges = None
+
+    def _edge_list(self):
+        if self._edges is None:
+            k, a = np.nonzero(self.neighbours[:, :4].T >= 0)   # offset-major
+            self._edges = (a, self.neighbours[a, k], self.lengths8[a, k])
+        return self._edges
+
+    @property
+    def i(self) -> np.ndarray:
+        return self._edge_list()[0]
+
+    @property
+    def j(self) -> np.ndarray:
+        return self._edge_list()[1]
+
+    @property
+    def length(self) -> np.ndarray:
+        return self._edge_list()[2]
 
     def matrix(self, weights: np.ndarray | None = None) -> sp.csr_matrix:
         """Sparse adjacency with ``length * weights``, each edge once (use undirected search)."""
@@ -69,32 +89,35 @@ def point_graph(pixels: np.ndarray, points: np.ndarray, shape, tau: float) -> Pi
     column, in row-major order) of an image of ``shape``, with 3D positions ``points`` (N, 3)."""
     H, W = shape
     Wp = W + 2
+    n = len(pixels)
     index = np.full((H + 2) * Wp, -1, np.int32)          # one-pixel border of -1
     flat = (pixels[:, 0] + 1) * Wp + (pixels[:, 1] + 1)
-    n = len(pixels)
     index[flat] = np.arange(n, dtype=np.int32)
-    offsets = np.array([dv * Wp + du for dv, du in OFFSETS_8])
-    nb = index[flat[:, None] + offsets[None, :]]          # (N, 8) pixel neighbour, -1 none
-    half = nb[:, :4]
-    a, k = np.nonzero(half >= 0)                          # each pair once, vertex-major
-    b = half[a, k]
-    pts = np.asarray(points, np.float64)
-    x, y, z = pts.T
-    dx, dy, dz = x.take(a) - x.take(b), y.take(a) - y.take(b), z.take(a) - z.take(b)
-    # + 1 micron: a zero-length edge would vanish from the sparse matrix
-    dist = np.sqrt(dx * dx + dy * dy + dz * dz) + 1e-6
-    L = np.full((n + 1, 8), np.inf)                       # row n: the absent neighbour -1
-    L[a, k] = dist
-    L[:n, 4:] = L[nb[:, 4:], 3 - np.arange(4)]            # the opposite entry of each pair
+    nb = index.take(flat[:, None] + _flat_offsets(Wp))   # (N, 8) pixel neighbour, -1 none
+    none = nb < 0
+    nb[none] = n                                         # vertex n: a point at the origin
+    # lengths of the pairs at the first four offsets (each pair once), then the opposite
+    # entries; + 1 micron: a zero-length edge would vanish from the sparse matrix
+    x, y, z = (np.r_[c, 0.0] for c in np.asarray(points, np.float64).T)
+    nb4 = nb[:, :4]
+    dx, dy, dz = x.take(nb4) - x[:n, None], y.take(nb4) - y[:n, None], z.take(nb4) - z[:n, None]
+    L = np.empty((n + 1, 8))
+    L[n] = np.inf
+    L[:n, :4] = np.sqrt(dx * dx + dy * dy + dz * dz) + 1e-6
+    L[:n, 4:] = L.ravel().take(nb[:, 4:] * 8 + (3 - np.arange(4)))
     L = L[:n]
-    keep = L < tau
-    neighbours = np.where(keep, nb, -1).astype(np.int32)
-    # the edge list, offset-major as parse.py and the tests have it
-    kk, aa = np.nonzero(keep[:, :4].T)
-    return PixelGraph(pixels=np.asarray(pixels), points=pts,
-                      index=index.reshape(H + 2, Wp)[1:-1, 1:-1],
-                      i=aa, j=neighbours[aa, kk], length=L[aa, kk],
-                      neighbours=neighbours, lengths8=np.where(keep, L, np.inf))
+    keep = (L < tau) & ~none
+    g = PixelGraph(pixels=np.asarray(pixels), points=np.asarray(points, np.float64),
+                   index=index.reshape(H + 2, Wp)[1:-1, 1:-1],
+                   neighbours=np.where(keep, nb, -1).astype(np.int32),
+                   lengths8=np.where(keep, L, np.inf))
+    nb[none] = -1
+    g.pixel_neighbours = nb                               # with the edges longer than tau
+    return g
+
+
+def _flat_offsets(row_length: int) -> np.ndarray:
+    return np.array([dv * row_length + du for dv, du in OFFSETS_8])
 
 
 class SearchGraph:
@@ -105,57 +128,56 @@ class SearchGraph:
     starts: S has a zero-weight edge to ``source`` and ``slots`` spare edges, each set later to
     a target and a weight with :meth:`set_slot` (a shortcut from ``source``: the distance of
     ``source`` from S is 0). The undirected edges of ``neighbours`` / ``weights`` (tables as
-    in :class:`PixelGraph`) are stored in both directions, and so are the ``extra`` edges
-    (a, b, w).
+    in :class:`PixelGraph`) are stored in both directions, and so are those of
+    :meth:`add_edges`.
     """
 
-    def __init__(self, neighbours: np.ndarray, weights: np.ndarray, source: int, slots: int,
-                 extra: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None):
+    def __init__(self, neighbours: np.ndarray, weights: np.ndarray, source: int, slots: int):
         n, C = neighbours.shape
-        self.n, self.source = n, source
+        self.n, self.source, self.slots = n, source, slots
         valid = neighbours >= 0
         cells = np.cumsum(valid.ravel(), dtype=np.int32) - 1   # CSR position of each cell
-        counts = valid.sum(1)
-        m = int(counts.sum())
-        cols, data = neighbours[valid], weights[valid]
-        # the reverse entry of the edge at (v, k) is at (neighbour, 7 - k)
-        vv, kk = np.nonzero(valid)
-        reverse = cells[cols * C + (C - 1 - kk)]
-        if extra is not None and len(extra[0]):
-            a, b, w = (np.asarray(x) for x in extra)
-            e = len(a)
-            ra, rb = np.r_[a, b], np.r_[b, a]                   # both directions
-            order = np.argsort(ra, kind="stable")
-            ins = np.cumsum(counts)[ra[order]]                  # at the end of each row
-            cols = np.insert(cols, ins, rb[order])
-            data = np.insert(data, ins, np.r_[w, w][order])
-            shift = np.cumsum(np.bincount(ins, minlength=m + 1))
-            new_pos = np.arange(m) + shift[:m]                   # new position of old entries
-            pos = np.empty(2 * e, np.int64)                      # new position of extra entries
-            pos[order] = ins + np.arange(2 * e)
-            reverse = np.insert(new_pos[reverse], ins, pos[(order + e) % (2 * e)])
-            counts = counts + np.bincount(ra, minlength=n)
-            m += 2 * e
-        k = slots + 1
-        indptr = np.zeros(n + 2, np.int32)
-        np.cumsum(counts, out=indptr[1:n + 1])
+        self.counts = valid.sum(1)
+        self._cols = neighbours[valid]
+        self._data = weights[valid]
+        # the reverse entry of the edge at (v, k) is at (neighbour, C - 1 - k)
+        self.reverse = cells.take((neighbours * C + (C - 1 - np.arange(C)))[valid])
+        self._build()
+
+    def _build(self) -> None:
+        n, m, k = self.n, len(self._cols), self.slots + 1
+        indptr = np.empty(n + 2, np.int32)
+        indptr[0] = 0
+        np.cumsum(self.counts, out=indptr[1:n + 1])
         indptr[n + 1] = m + k
-        self.matrix = sp.csr_matrix(
-            (np.concatenate([data, [0.0], np.full(slots, np.inf)]),
-             np.concatenate([cols, np.full(k, source)]).astype(np.int32), indptr),
-            shape=(n + 1, n + 1))
+        data = np.empty(m + k)
+        data[:m] = self._data
+        data[m] = 0.0
+        data[m + 1:] = np.inf
+        cols = np.empty(m + k, np.int32)
+        cols[:m] = self._cols
+        cols[m:] = self.source
+        self.matrix = sp.csr_matrix((data, cols, indptr), shape=(n + 1, n + 1))
         self.data = self.matrix.data            # the matrix's own arrays, changed in place
         self.indices = self.matrix.indices
         self.indptr = self.matrix.indptr
-        self.rows = np.repeat(np.arange(n, dtype=np.int32), counts)
-        self.reverse = reverse
-        self.slot_pos = m + 1 + np.arange(slots)
+        self.slot_pos = m + 1 + np.arange(self.slots)
         self.used_slots = 0
 
-    @classmethod
-    def from_graph(cls, g: PixelGraph, weights8: np.ndarray, source: int, slots: int,
-                   extra=None) -> "SearchGraph":
-        return cls(g.neighbours, weights8, source, slots, extra)
+    def add_edges(self, a: np.ndarray, b: np.ndarray, w: np.ndarray) -> None:
+        """Add the undirected edges (a, b) of weights w (before any search)."""
+        m, e = len(self._cols), len(a)
+        ra, rb = np.r_[a, b], np.r_[b, a]                       # both directions
+        order = np.argsort(ra, kind="stable")
+        ins = np.cumsum(self.counts)[ra[order]]                 # at the end of each row
+        new_pos = np.arange(m) + np.cumsum(np.bincount(ins, minlength=m + 1))[:m]
+        pos = np.empty(2 * e, np.int64)                          # where the new entries go
+        pos[order] = ins + np.arange(2 * e)
+        self._cols = np.insert(self._cols, ins, rb[order])
+        self._data = np.insert(self._data, ins, np.r_[w, w][order])
+        self.reverse = np.insert(new_pos[self.reverse], ins, pos[(order + e) % (2 * e)])
+        self.counts = self.counts + np.bincount(ra, minlength=self.n)
+        self._build()
 
     def set_slot(self, target: int, weight: float) -> None:
         """Point the next spare edge from the source at ``target`` with ``weight``."""
@@ -171,11 +193,13 @@ class SearchGraph:
         start, stop = self.indptr[vertices], self.indptr[vertices + 1]
         counts = stop - start
         idx = np.repeat(start - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
+        cols = self.indices[idx]
+        f = np.minimum(np.repeat(factor[vertices], counts), factor[cols])
+        self.data[idx] *= f
         inside = np.zeros(self.n, bool)
         inside[vertices] = True
-        out = self.reverse[idx[~inside[self.indices[idx]]]]  # reverse entries in other rows
-        idx = np.concatenate([idx, out])
-        self.data[idx] *= np.minimum(factor[self.rows[idx]], factor[self.indices[idx]])
+        out = ~inside[cols]                                      # their reverse entries
+        self.data[self.reverse[idx[out]]] *= f[out]
 
     def search(self):
         """Dijkstra from the source: distances (N,) and predecessors (N,), where the source
