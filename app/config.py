@@ -18,8 +18,13 @@ NOTE_MIDI = (72, 74, 76, 79, 81)
 class GestureConfig:
     """The per-finger sudden-flexion recognizer (:mod:`app.gestures`)."""
 
-    #: the flexion is the fingertip's displacement toward the palm over this window
+    #: the flexion is the fingertip's displacement toward the palm over this window, which
+    #: spans at least min_window_frames frame intervals when frames are slow
     window_s: float = 0.15
+    min_window_frames: int = 3
+    #: ... and the fingertip's fastest closing speed between two frames since the start of the
+    #: rise must be at least this (m/s): slow flexions play nothing
+    min_speed_mps: float = 0.25
     #: displacement (along the finger's flexion direction, hand frame) that fires a note, at
     #: sensitivity 1; the threshold is this divided by the sensitivity
     threshold_m: float = 0.04
@@ -34,6 +39,9 @@ class GestureConfig:
     #: hand frame or a neighbour dragged along by a flexion that just played
     others_ratio: float = 0.8
     others_floor_m: float = 0.02
+    #: a fingertip closer than this to another finger (its tip or last two joints) may be
+    #: that finger's, mislabelled: no note
+    min_tip_separation_m: float = 0.018
     #: a palm moving or turning faster than this is a tracking failure: no notes for a while
     max_palm_speed_mps: float = 1.0
     max_palm_turn_dps: float = 500.0
@@ -44,8 +52,8 @@ class GestureConfig:
     rearm_timeout_s: float = 2.5
     #: shortest time between two notes of one finger
     refractory_s: float = 0.15
-    #: closing speed (m/s) that gives velocity 1, and the quietest velocity of a note
-    velocity_full_mps: float = 1.0
+    #: the closing speed (m/s) that gives velocity 1, and the quietest velocity of a note
+    velocity_full_mps: float = 1.6
     velocity_min: float = 0.2
     #: how much trajectory is kept, and a frame gap longer than this restarts it
     history_s: float = 0.6

@@ -68,12 +68,17 @@ class Observation:
     palm_center : (3,) array, metres, camera frame.
     rotation : (3, 3) array, hand-to-camera rotation.
     tips : (5, 3) array of fingertips in the camera frame, FINGERS order; NaN rows are missing.
+    detected : (5, 3) the detected fingertips alone (NaN where none), optional.
+    pose : the fitted pose, optional; with ``detected`` it tells whether a tip sits on another
+        finger (possibly mislabelled).
     """
 
     t: float
     palm_center: np.ndarray
     rotation: np.ndarray
     tips: np.ndarray
+    detected: np.ndarray | None = None
+    pose: Pose | None = None
 
 
 def observe(t: float, state: Any, tip_source: str = "auto") -> Observation | None:
@@ -88,8 +93,11 @@ def observe(t: float, state: Any, tip_source: str = "auto") -> Observation | Non
     detected = getattr(state, "fingertips", None) or {}
     model = getattr(state, "model_fingertips", None) or {}
     tips = np.full((len(FINGERS), 3), np.nan)
+    seen = np.full((len(FINGERS), 3), np.nan)
     for i, f in enumerate(FINGERS):
         d, m = detected.get(f), model.get(f)
+        if d is not None:
+            seen[i] = np.asarray(d, float).reshape(3)
         if tip_source == "model":
             p = m
         elif tip_source == "detected":
@@ -99,7 +107,7 @@ def observe(t: float, state: Any, tip_source: str = "auto") -> Observation | Non
         if p is not None:
             tips[i] = np.asarray(p, float).reshape(3)
     return Observation(float(t), np.asarray(pose.palm_center, float),
-                       euler_to_matrix(*pose.rotation), tips)
+                       euler_to_matrix(*pose.rotation), tips, seen, pose)
 
 
 def flexion_directions(model: HandModel | None = None, amount: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
@@ -168,6 +176,9 @@ class GestureRecognizer:
     - a wrong hand frame moves every fingertip at once, and a fast flexion drags its neighbours'
       tracking along: a note needs the other fingertips to stay within ``others_floor_m`` (or
       ``others_ratio`` of the firing displacement) in 3D over the window;
+    - a fingertip within ``min_tip_separation_m`` of another finger (its detected tip, or the
+      fitted model's last joints and tip) may be that finger's, mislabelled (a curled finger's
+      knuckle often is): it plays nothing;
     - a palm that jumps faster than ``max_palm_speed_mps`` (or turns faster than
       ``max_palm_turn_dps``) is a tracking failure: no notes for ``palm_holdoff_s``.
 
@@ -180,7 +191,8 @@ class GestureRecognizer:
     def __init__(self, config: GestureConfig = GestureConfig(), model: HandModel | None = None):
         self.config = config
         self.sensitivity = config.sensitivity
-        self.directions, self.straight = flexion_directions(model)
+        self.model = model or HandModel()
+        self.directions, self.straight = flexion_directions(self.model)
         self.reset()
 
     @property
@@ -197,6 +209,14 @@ class GestureRecognizer:
         self.fingers = [_Finger() for _ in FINGERS]
         self._last: Observation | None = None
         self._quiet_until = -np.inf
+        self._intervals: deque = deque(maxlen=15)
+
+    @property
+    def window_s(self) -> float:
+        """The window: ``window_s``, or ``min_window_frames`` frames at a low frame rate."""
+        if not self._intervals:
+            return self.config.window_s
+        return max(self.config.window_s, self.config.min_window_frames * float(np.median(self._intervals)))
 
     def local_tips(self, obs: Observation) -> np.ndarray:
         """(5, 3) fingertips in the hand frame (palm centre origin); NaN rows where missing."""
@@ -221,8 +241,8 @@ class GestureRecognizer:
         return bool(speed > self.config.max_palm_speed_mps or turn > self.config.max_palm_turn_dps)
 
     def _window(self, f: _Finger, t: float):
-        """The window's samples: times, filtered s and local tips (the last ones raw)."""
-        cut = t - self.config.window_s - 1e-9
+        """The window's samples: times, s, filtered s, local tips and filtered local tips."""
+        cut = t - self.window_s - 1e-9
         pts = [h for h in f.history if h[0] >= cut]
         ts = np.array([h[0] for h in pts])
         ss = np.array([h[1] for h in pts])
@@ -240,11 +260,13 @@ class GestureRecognizer:
             self.reset()
         if self._palm_jumped(obs):
             self._quiet_until = t + c.palm_holdoff_s
+        if self._last is not None:
+            self._intervals.append(t - self._last.t)
         self._last = obs
         local = self.local_tips(obs)
         s = np.einsum("ij,ij->i", local, self.directions) - self.straight
         n = len(FINGERS)
-        rise, prev_rise, onset, moved = np.zeros(n), np.zeros(n), np.full(n, t), np.zeros(n)
+        rise, prev_rise, speed, moved = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
         for i, f in enumerate(self.fingers):
             if np.isfinite(s[i]):
                 f.history.append((t, float(s[i]), local[i].copy()))
@@ -258,10 +280,13 @@ class GestureRecognizer:
                 continue
             j = int(np.argmin(sf))
             base = min(sf[j], ss[-1])
-            rise[i], onset[i] = ss[-1] - base, ts[j]
-            prev_rise[i] = ss[-2] - base
+            rise[i], prev_rise[i] = ss[-1] - base, ss[-2] - base
+            # the fastest closing between two frames since the window's lowest point
+            if j < len(ts) - 1:
+                speed[i] = float(np.max(np.diff(sf[j:]) / np.maximum(np.diff(ts[j:]), 1e-3)))
             moved[i] = float(np.max(np.linalg.norm(pf - local[i], axis=1)))
         self.diagnostics = {"t": t, "s": s, "rise": rise, "prev_rise": prev_rise, "moved": moved,
+                            "speed": speed,
                             "armed": [f.armed for f in self.fingers], "quiet": t < self._quiet_until}
         if t < self._quiet_until:
             return []
@@ -274,15 +299,32 @@ class GestureRecognizer:
                 continue
             if s[i] - rise[i] > c.start_open_m:
                 continue          # not from an extended finger: a bent one's tracking jitter
+            if self._ambiguous(obs, i):
+                continue          # its tip is where another finger's is: maybe mislabelled
             others = np.delete(moved, i)
             if others.max() > max(c.others_floor_m, c.others_ratio * rise[i]):
                 continue          # several fingertips moving together: a grasp or a bad frame
-            speed = rise[i] / max(t - onset[i], 1e-3)
-            velocity = float(np.clip(speed / c.velocity_full_mps, c.velocity_min, 1.0))
+            if speed[i] < c.min_speed_mps:
+                continue          # a slow flexion (seen through a long, low-frame-rate window)
+            velocity = float(np.clip(speed[i] / c.velocity_full_mps, c.velocity_min, 1.0))
             notes.append(Note(FINGERS[i], i, t, velocity, float(rise[i])))
             f.armed, f.fired_t = False, t
             f.base, f.peak = float(s[i] - rise[i]), float(s[i])
         return notes
+
+    def _ambiguous(self, obs: Observation, i: int) -> bool:
+        """Whether finger ``i``'s tip lies within ``min_tip_separation_m`` of another finger:
+        its detected tip, or the fitted model's last two joints and tip."""
+        points = []
+        if obs.detected is not None:
+            points.append(np.delete(obs.detected, i, axis=0))
+        if obs.pose is not None:
+            joints = self.model.forward(obs.pose).joints[1:].reshape(len(FINGERS), 4, 3)
+            points.append(np.delete(joints[:, 1:], i, axis=0).reshape(-1, 3))
+        if not points:
+            return False
+        d = np.linalg.norm(np.vstack(points) - obs.tips[i], axis=1)
+        return bool(np.nanmin(d, initial=np.inf) < self.config.min_tip_separation_m)
 
     def _rearm(self, f: _Finger, s: float, t: float) -> None:
         if f.armed:
