@@ -1,0 +1,148 @@
+"""``python -m app``: the water-oscillator instrument in the browser (see ``--help``).
+
+Every error is one line on stderr and a non-zero exit status.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+os.environ.setdefault("DEPTHAI_LEVEL", "error")
+
+PROG = "python -m app"
+EPILOG = """\
+sources:
+  (default)     an OAK-D camera if one is attached, else the bundled demo recording
+                (assets/demo), else the synthetic hand
+  camera        an OAK-D through depthai; fails with a message when none is attached
+  synthetic     a virtual hand playing a melody, tracked like a real one
+  demo          the bundled demo recording
+  PATH          a recording folder (meta.json + depth/, see DESIGN.md)
+
+examples:
+  python -m app                                  # then open http://127.0.0.1:8080
+  python -m app --source synthetic --port 8090
+  python -m app --source out/grasp --no-loop
+  python -m app --source camera --record out/my-take
+  python -m app --host 0.0.0.0                   # reachable from other machines
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = _Parser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG,
+                description="Play the virtual water-oscillator in the browser by flexing single "
+                            "fingers in front of a depth camera.")
+    p.add_argument("--source", metavar="camera|synthetic|demo|PATH", default=None,
+                   help="where the depth frames come from (default: camera, else demo, else synthetic)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to serve the page on (default 127.0.0.1, this machine only)")
+    p.add_argument("--port", type=int, default=8080, help="port of the page (default 8080)")
+    p.add_argument("--record", metavar="DIR",
+                   help="also write the frames played to a new recording folder DIR")
+    p.add_argument("--loop", action=argparse.BooleanOptionalAction, default=True,
+                   help="play a recording again when it ends (default: --loop)")
+    p.add_argument("--hand", choices=("right", "left"), default=None,
+                   help="the hand that plays (default: a recording's own, else right)")
+    p.add_argument("--no-local-sound", action="store_true",
+                   help="never play on this machine's sound device (the browser still plays)")
+    p.add_argument("-v", "--verbose", action="store_true", help="more log lines")
+    args = p.parse_args(argv)
+    if not 0 < args.port < 65536:
+        p.error(f"--port must be 1..65535, got {args.port}")
+    return args
+
+
+class _Format(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        level = "" if record.levelno < logging.WARNING else record.levelname.lower() + ": "
+        return f"app: {level}{record.getMessage()}"
+
+
+def _setup_logging(verbose: bool) -> None:
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Format())
+    log = logging.getLogger("app")
+    log.handlers[:] = [handler]
+    log.setLevel(logging.DEBUG if verbose else logging.INFO)
+    log.propagate = False
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    _setup_logging(args.verbose)
+    log = logging.getLogger("app")
+
+    from .config import AppConfig
+    from .recorder import check_record_folder
+    from .sources import SourceError, open_source
+
+    config = AppConfig()
+    try:
+        if args.record:
+            check_record_folder(args.record)
+        source = open_source(args.source, loop=args.loop, hand=args.hand, config=config.sources)
+    except (SourceError, ValueError) as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
+
+    from .instrument import Instrument
+    from .sound import LocalSound, load_samples, sound_paths
+    from .ui import InstrumentUI
+
+    try:
+        wavs = sound_paths()
+        local = LocalSound(load_samples(), config.sound, enabled=not args.no_local_sound)
+    except (OSError, ValueError) as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
+
+    choices = {"camera": "camera", "demo recording": "demo", "synthetic hand": "synthetic"}
+    initial = {"camera": "camera", "synthetic": "synthetic hand"}.get(source.kind, "demo recording")
+    if source.kind == "recording" and args.source not in (None, "demo"):
+        initial = f"recording {args.source}"
+        choices[initial] = args.source
+    instrument = Instrument(config, lambda spec: open_source(spec, loop=args.loop, hand=args.hand,
+                                                             config=config.sources),
+                            local_sound=local, record=args.record)
+    try:
+        import viser
+
+        server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
+    except Exception as e:  # noqa: BLE001 - any bind failure is one line
+        print(f"{PROG}: error: cannot serve on {args.host}:{args.port} ({e})", file=sys.stderr)
+        source.close()
+        return 2
+    port = server.get_port()
+    if port != args.port:
+        log.warning("port %d is in use; serving on port %d instead", args.port, port)
+    instrument.start(source)
+    ui = InstrumentUI(server, instrument, config, choices, initial, wavs, loop=args.loop)
+    shown = "127.0.0.1" if args.host in ("0.0.0.0", "") else args.host
+    log.info("open http://%s:%d in a browser (Ctrl-C to stop)", shown, port)
+    signal.signal(signal.SIGTERM, lambda *_: ui.close())
+    try:
+        ui.run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        ui.close()
+        instrument.stop()
+        server.stop()
+        log.info("stopped")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

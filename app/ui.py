@@ -1,0 +1,234 @@
+"""The instrument's web page (viser): the tracked hand, the water, the oscillators and controls.
+
+The scene is in the depth camera's frame (X right, Y up, Z toward the viewer, metres): the
+fitted hand model and the hand's point cloud float over a pool of water lying below them, and
+five oscillators sit on the water on an arc, one per finger; each lights up and ripples the
+water when its note plays. The panel holds the sound button and note log (both from
+:mod:`app.browser_audio`), the live frame rate and tracker stage times, and tabs for playing
+(sound, volume, sensitivity), the source, and what the scene shows.
+
+Everything is shared by all tabs (viser's server-level GUI and scene); a tab only sets its own
+camera when it connects, so opening, closing or reloading one disturbs nothing else.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+import numpy as np
+import trimesh
+
+from .browser_audio import feed_html, sound_button_html
+from .config import NOTE_NAMES, AppConfig
+from .instrument import Instrument
+
+log = logging.getLogger("app")
+
+FINGER_COLORS = ((228, 26, 28), (255, 127, 0), (230, 190, 20), (77, 175, 74), (55, 126, 184))
+SKIN = (225, 185, 155)
+WATER = (38, 110, 190)
+#: the pool: its centre in the camera frame, its side (m) and the height exaggeration
+POOL_CENTER = np.array([0.0, -0.2, -0.55])
+POOL_SIDE = 0.5
+HEIGHT_GAIN = 0.6
+#: local pool (x, y, height) -> camera frame: x -> x, y -> -z (away from the camera), h -> y
+POOL_WXYZ = (math.cos(-math.pi / 4), math.sin(-math.pi / 4), 0.0, 0.0)
+POOL_R = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+def pool_to_camera(p: np.ndarray) -> np.ndarray:
+    """Pool coordinates (x, y, height) in units of the pool's side -> camera frame (m)."""
+    return POOL_CENTER + POOL_SIDE * (np.asarray(p, float) @ POOL_R.T)
+
+
+class InstrumentUI:
+    """Builds the page on ``server`` and keeps it up to date from ``instrument``.
+
+    Parameters
+    ----------
+    server : viser.ViserServer
+    instrument : Instrument
+    config : AppConfig
+    sources : dict label -> source spec, for the source dropdown
+    initial : the label of the source playing at start
+    wav_paths : the five samples, for the browsers
+    """
+
+    def __init__(self, server, instrument: Instrument, config: AppConfig, sources: dict[str, str],
+                 initial: str, wav_paths: list, loop: bool = True):
+        self.server, self.instrument, self.config = server, instrument, config
+        self.sources = sources
+        self._last_frames = -1
+        self._last_notes = -1
+        self._last_status = 0.0
+        self._stop = False
+        self._build_scene()
+        self._build_panel(initial, wav_paths, loop)
+
+    # ---- scene
+    def _build_scene(self) -> None:
+        s = self.server.scene
+        s.set_up_direction("+y")
+        cam = self.server.initial_camera
+        cam.position = (0.16, 0.16, -0.08)
+        cam.look_at = (0.0, -0.09, -0.56)
+        s.add_camera_frustum("/depth_camera", fov=math.radians(45), aspect=4 / 3, scale=0.015,
+                             color=(120, 120, 120), wxyz=(0.0, 0.0, 1.0, 0.0))
+        water = self.instrument.water
+        self.water_mesh = s.add_mesh_simple(
+            "/water/surface", water.vertices(HEIGHT_GAIN), water.faces, color=WATER,
+            side="double", wxyz=POOL_WXYZ, position=tuple(POOL_CENTER), scale=POOL_SIDE,
+            cast_shadow=False, receive_shadow=False)
+        ball = trimesh.creation.icosphere(subdivisions=2, radius=0.012)
+        self.oscillators = []
+        for i in range(5):
+            x, y = water.positions[i]
+            self.oscillators.append(s.add_mesh_simple(
+                f"/water/oscillator_{i}", ball.vertices, ball.faces, color=self._dim(i),
+                position=tuple(pool_to_camera([x, y, 0.0])), cast_shadow=False))
+            s.add_label(f"/water/oscillator_{i}/label", NOTE_NAMES[i], position=(0.0, 0.025, 0.0))
+        model = self.instrument.snapshot().model
+        faces = model.skin.faces if model is not None else np.zeros((1, 3), np.uint32)
+        verts = np.zeros((int(faces.max()) + 1, 3), np.float32)
+        self.hand_mesh = s.add_mesh_simple("/hand/mesh", verts, faces, color=SKIN, visible=False)
+        self._faces_model = model
+        self.points = s.add_point_cloud("/hand/points", np.zeros((1, 3), np.float32),
+                                        colors=(70, 150, 240), point_size=0.002, visible=False,
+                                        precision="float32")
+
+    @staticmethod
+    def _dim(i: int) -> tuple[int, int, int]:
+        return tuple(int(0.35 * c + 0.65 * 40) for c in FINGER_COLORS[i])
+
+    # ---- panel
+    def _build_panel(self, initial: str, wav_paths: list, loop: bool) -> None:
+        g, inst = self.server.gui, self.instrument
+        g.configure_theme(control_width="large", dark_mode=False)
+        g.add_markdown("**Water oscillator**: flex one finger quickly to play its note "
+                       "(thumb C, index D, middle E, ring G, pinky A).")
+        g.add_html(sound_button_html(wav_paths))
+        self.feed = g.add_html(feed_html([], inst.sound_on, inst.volume, self.config.ui.log_lines))
+        self.status = g.add_markdown("starting ...")
+        tabs = g.add_tab_group()
+        with tabs.add_tab("Play"):
+            self.sound = g.add_checkbox("Sound", inst.sound_on,
+                                        hint="Notes on this machine and in every tab")
+            self.volume = g.add_slider("Volume", 0.0, 1.0, 0.05, inst.volume)
+            lo, hi = self.config.gestures.sensitivity_range
+            self.sensitivity = g.add_slider("Sensitivity", lo, hi, 0.05, inst.sensitivity,
+                                            hint="Higher: smaller, slower flexions play")
+            self.threshold = g.add_markdown(self._threshold_text())
+        with tabs.add_tab("Source"):
+            self.source = g.add_dropdown("Source", list(self.sources), initial_value=initial)
+            self.source_note = g.add_markdown(
+                "Camera: an OAK-D (if attached). Recordings play at their own frame rate.")
+        with tabs.add_tab("View"):
+            self.show_mesh = g.add_checkbox("Hand model", True)
+            self.show_points = g.add_checkbox("Point cloud", True)
+            self.show_water = g.add_checkbox("Water", True)
+
+        @self.sound.on_update
+        def _(_event) -> None:
+            inst.set_sound(self.sound.value)
+            log.info("sound %s", "on" if self.sound.value else "off")
+            self._push_feed()
+
+        @self.volume.on_update
+        def _(_event) -> None:
+            inst.set_volume(self.volume.value)
+            log.info("volume %.2f", inst.volume)
+            self._push_feed()
+
+        @self.sensitivity.on_update
+        def _(_event) -> None:
+            inst.set_sensitivity(self.sensitivity.value)
+            self.threshold.content = self._threshold_text()
+            log.info("sensitivity %.2f (threshold %.0f mm)", inst.sensitivity, inst.threshold_mm)
+
+        @self.source.on_update
+        def _(_event) -> None:
+            spec = self.sources[self.source.value]
+            log.info("source: %s", self.source.value)
+            inst.request_source(spec)
+
+        @self.show_water.on_update
+        def _(_event) -> None:
+            self.water_mesh.visible = self.show_water.value
+
+    def _threshold_text(self) -> str:
+        return (f"A note plays when a fingertip moves **{self.instrument.threshold_mm:.0f} mm** "
+                f"toward the palm within {self.config.gestures.window_s * 1000:.0f} ms.")
+
+    def _push_feed(self) -> None:
+        inst = self.instrument
+        self.feed.content = feed_html(inst.recent_notes(), inst.sound_on, inst.volume,
+                                      self.config.ui.log_lines)
+
+    # ---- updates
+    def update(self, dt: float) -> None:
+        """One refresh: water, oscillators, hand, note log, status."""
+        inst = self.instrument
+        inst.step_water(dt)
+        snap = inst.snapshot()
+        with self.server.atomic():
+            if self.show_water.value:
+                self.water_mesh.vertices = inst.water.vertices(HEIGHT_GAIN).astype(np.float32)
+            for i, h in enumerate(self.oscillators):
+                glow = float(inst.water.glow[i])
+                base, lit = np.array(self._dim(i), float), np.array(FINGER_COLORS[i], float)
+                h.color = tuple(int(v) for v in base + glow * (np.minimum(lit * 1.25, 255) - base))
+                h.scale = 1.0 + 0.8 * glow
+            if snap.frames != self._last_frames:
+                self._last_frames = snap.frames
+                self._update_hand(snap)
+        if inst.note_count != self._last_notes:
+            self._last_notes = inst.note_count
+            self._push_feed()
+        now = time.monotonic()
+        if now - self._last_status > 0.5:
+            self._last_status = now
+            self.status.content = self._status_text(snap)
+
+    def _update_hand(self, snap) -> None:
+        found = snap.hand_found and snap.pose is not None and snap.model is not None
+        if found:
+            if snap.model is not self._faces_model:       # another hand (side): new faces
+                self._faces_model = snap.model
+                self.hand_mesh.faces = snap.model.skin.faces.astype(np.uint32)
+            self.hand_mesh.vertices = snap.model.posed_vertices(snap.pose).astype(np.float32)
+        self.hand_mesh.visible = found and self.show_mesh.value
+        pts = snap.points
+        if found and pts is not None and len(pts):
+            step = max(1, int(math.ceil(len(pts) / self.config.ui.max_points)))
+            self.points.points = np.asarray(pts[::step], np.float32)
+            self.points.visible = self.show_points.value
+        else:
+            self.points.visible = False
+
+    def _status_text(self, snap) -> str:
+        t = snap.timing_ms
+        stages = " · ".join(f"{k} {t[k]:.0f}" for k in ("detect", "parse", "fingertips", "pose")
+                            if k in t)
+        hand = "hand tracked" if snap.hand_found else "no hand"
+        clients = len(self.server.get_clients())
+        return (f"**{snap.fps:.1f} fps** · {hand} · {snap.status}  \n"
+                f"tracker ms: {stages or '-'} · total {t.get('total', 0):.0f}  \n"
+                f"source: {snap.source} · {clients} tab{'s' if clients != 1 else ''} open")
+
+    def run(self) -> None:
+        """Refresh at ``update_hz`` until :meth:`close` (or Ctrl-C)."""
+        period = 1.0 / self.config.ui.update_hz
+        last = time.monotonic()
+        while not self._stop:
+            now = time.monotonic()
+            try:
+                self.update(now - last)
+            except Exception as e:  # noqa: BLE001 - a failed refresh must not stop the app
+                log.debug("UI refresh failed: %s", e)
+            last = now
+            time.sleep(max(0.0, period - (time.monotonic() - now)))
+
+    def close(self) -> None:
+        self._stop = True

@@ -1,0 +1,438 @@
+"""The instrument's parts: water, sounds, sources, recording, the engine, the page and the CLI."""
+
+import logging
+import socket
+import subprocess
+import sys
+import threading
+import time
+import wave
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from app.browser_audio import LoggedNote, feed_html, sound_button_html
+from app.config import AppConfig, SourceConfig, WaterConfig
+from app.instrument import Instrument
+from app.recorder import FrameRecorder, check_record_folder
+from app.sound import LocalSound, load_samples, sound_paths
+from app.sources import (DEMO_RECORDING, RecordingSource, SourceError, SyntheticSource, fit_depth,
+                         find_cameras, open_source)
+from app.water import WaterSurface
+from tracker.camera import Intrinsics, backproject, project
+from tracker.io import RecordingMeta, RecordingReader, RecordingWriter
+from tracker.model import FINGERS, HandModel
+
+from .conftest import ROOT
+
+K = Intrinsics.kinect_qvga()
+
+
+def write_recording(path, n=5, K=K):
+    meta = RecordingMeta(width=K.width, height=K.height, intrinsics=K, fps=30.0, hand="right",
+                         source="synthetic")
+    with RecordingWriter(path, meta) as w:
+        for i in range(n):
+            w.write(np.full((K.height, K.width), 800.0 + i, np.float32), t=i / 30)
+    return path
+
+
+def run_app(*args, timeout=60):
+    return subprocess.run([sys.executable, "-m", "app", *map(str, args)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def one_line_error(res, *words):
+    assert res.returncode != 0
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert "Traceback" not in res.stderr
+    for w in words:
+        assert w in lines[0], lines[0]
+
+
+# --------------------------------------------------------------------------- water
+
+def test_water_is_stable_at_any_frame_interval():
+    w = WaterSurface()
+    for i in range(5):
+        w.strike(i, 1.0)
+    peak = np.abs(w.u).max()
+    e0 = w.energy()
+    for dt in (1 / 60, 0.5, 10.0, 1e-4, 3.0, 0.1):
+        n = w.step(dt)
+        assert n >= 1 and np.isfinite(w.u).all()
+        assert np.abs(w.u).max() <= peak * 1.01
+    for _ in range(200):
+        w.step(0.2)
+    assert w.energy() < 0.01 * e0          # damped: the ripples die out
+    assert w.step(float("nan")) == 0 and w.step(-1) == 0
+
+
+def test_water_substeps_satisfy_cfl():
+    c = WaterConfig()
+    w = WaterSurface(c)
+    assert c.wave_speed * w.max_substep / w.h <= 1 / np.sqrt(2)
+    assert w.step(0.2) == int(np.ceil(0.2 / w.max_substep))
+    assert w.step(100.0) == int(np.ceil(c.max_step_s / w.max_substep))     # capped
+
+
+def test_strike_ripples_at_its_oscillator_with_its_velocity():
+    w = WaterSurface()
+    w.strike(2, 0.5)
+    k = np.unravel_index(np.argmax(w.u), w.u.shape)
+    assert np.allclose([w.x[k], w.y[k]], w.positions[2], atol=w.h)
+    assert w.u.max() == pytest.approx(0.5 * w.config.strike_height, rel=0.1)
+    assert w.glow[2] == 0.5 and w.glow[[0, 1, 3, 4]].max() == 0
+    w.step(0.2)
+    assert w.glow[2] < 0.5
+    loud = WaterSurface()
+    loud.strike(2, 1.0)
+    assert loud.u.max() > w.u.max()
+
+
+def test_oscillators_follow_the_hand():
+    right, left = WaterSurface(hand="right").positions, WaterSurface(hand="left").positions
+    assert right[0, 0] > 0 > right[4, 0]            # thumb on +x as the camera sees a right hand
+    assert np.allclose(left, right[::-1])
+    assert WaterSurface().faces.max() == WaterConfig().n ** 2 - 1
+
+
+# --------------------------------------------------------------------------- sounds
+
+def test_five_sounds_at_44k1():
+    paths = sound_paths()
+    assert len(paths) == 5
+    for p, f in zip(paths, FINGERS):
+        assert f in p.name
+        with wave.open(str(p)) as w:
+            assert (w.getframerate(), w.getnchannels(), w.getsampwidth()) == (44100, 1, 2)
+            assert 0.5 < w.getnframes() / 44100 < 2.0
+        assert p.stat().st_size < 200_000
+    samples = load_samples()
+    assert all(0.5 < np.abs(s).max() <= 1.0 for s in samples)
+
+
+def test_make_sounds_reproduces_the_committed_files(tmp_path):
+    res = subprocess.run([sys.executable, "scripts/make_sounds.py", "--out", tmp_path], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    for p in sound_paths():
+        assert (tmp_path / p.name).read_bytes() == p.read_bytes()
+
+
+def test_no_sound_device_is_a_warning_not_a_crash(monkeypatch, caplog):
+    import sounddevice as sd
+
+    def no_device(**kw):
+        raise sd.PortAudioError("Error querying device -1")
+
+    monkeypatch.setattr(sd, "check_output_settings", no_device)
+    with caplog.at_level(logging.WARNING, logger="app"):
+        s = LocalSound(load_samples())
+    assert not s.available and "device" in s.reason
+    assert [r.levelname for r in caplog.records] == ["WARNING"]
+    assert "no sound output device" in caplog.records[0].getMessage()
+    assert s.play(0, 1.0) is False
+    s.close()
+
+
+def test_local_sound_mixes_notes_in_the_callback(monkeypatch):
+    import sounddevice as sd
+
+    class FakeStream:
+        def __init__(self, **kw):
+            self.callback = kw["callback"]
+
+        def start(self):
+            pass
+
+        stop = close = start
+
+    monkeypatch.setattr(sd, "check_output_settings", lambda **kw: None)
+    monkeypatch.setattr(sd, "OutputStream", FakeStream)
+    samples = [np.full(1000, 0.1 * (i + 1), np.float32) for i in range(5)]
+    s = LocalSound(samples)
+    assert s.available
+    s.volume = 1.0
+    assert s.play(0, 1.0) and s.play(1, 0.5)
+    out = np.zeros((512, 1), np.float32)
+    s._stream.callback(out, 512, None, None)
+    assert out[0, 0] == pytest.approx(0.1 + 0.1)
+    s.muted = True
+    assert not s.play(2, 1.0)
+
+
+# --------------------------------------------------------------------------- sources
+
+def test_no_camera_search_is_bounded(monkeypatch):
+    import depthai as dai
+
+    t0 = time.monotonic()
+    assert find_cameras(3.0) == []                  # nothing attached here
+    assert time.monotonic() - t0 < 3.5
+
+    def hang():
+        time.sleep(30)
+
+    monkeypatch.setattr(dai.Device, "getAllAvailableDevices", staticmethod(hang))
+    t0 = time.monotonic()
+    assert find_cameras(0.5) == []
+    assert time.monotonic() - t0 < 1.5
+    with pytest.raises(SourceError, match="no OAK-D camera found"):
+        open_source("camera", config=SourceConfig(camera_search_s=0.5))
+
+
+def test_default_source_falls_back_to_the_demo_recording():
+    t0 = time.monotonic()
+    src = open_source(None, config=SourceConfig(camera_search_s=1.0))
+    assert time.monotonic() - t0 < 5
+    assert src.kind == "recording" and src.path == DEMO_RECORDING
+    assert (src.intrinsics.width, src.intrinsics.height) == (320, 240)
+    assert len(src.reader) > 90 and src.reader.meta.extra["notes"]
+    size = sum(p.stat().st_size for p in DEMO_RECORDING.rglob("*") if p.is_file())
+    assert size < 1.5e6
+
+
+def test_bad_recording_paths_are_one_line_errors(tmp_path):
+    with pytest.raises(SourceError, match="does not exist"):
+        RecordingSource(tmp_path / "nope")
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "a.txt").write_text("x")
+    with pytest.raises(SourceError, match="not a recording"):
+        RecordingSource(tmp_path / "notes")
+    (tmp_path / "file.png").write_bytes(b"x")
+    with pytest.raises(SourceError, match="not a folder"):
+        RecordingSource(tmp_path / "file.png")
+
+
+def test_recording_loops_or_stops(tmp_path):
+    rec = write_recording(tmp_path / "r", n=4)
+    once = RecordingSource(rec, loop=False)
+    frames = [once.read() for _ in range(4)]
+    assert [f.index for f in frames] == [0, 1, 2, 3]
+    assert once.read() is None and once.read() is None and once.ended
+    looping = RecordingSource(rec, loop=True)
+    ts = [looping.read().t for _ in range(10)]
+    assert np.all(np.diff(ts) > 0)                  # time keeps running across the loop
+    assert ts[4] == pytest.approx(4 / 30)
+
+
+def test_recordings_of_other_sizes_are_fitted(tmp_path):
+    big = Intrinsics(570.0, 570.0, 319.5, 239.5, 640, 480)
+    src = RecordingSource(write_recording(tmp_path / "big", n=2, K=big))
+    f = src.read()
+    assert f.depth_mm.shape == (240, 320) and src.intrinsics == big.scaled(320, 240)
+
+
+def test_fit_depth_crops_and_scales_consistently():
+    Kw = Intrinsics(400.0, 400.0, 320.0, 200.0, 640, 400)      # 16:10, like the OAK-D
+    depth = np.zeros((400, 640), np.float32)
+    p = np.array([0.05, -0.03, -0.6])
+    u, v = np.round(project(p, Kw)).astype(int)
+    depth[v - 3:v + 4, u - 3:u + 4] = 600.0
+    out, K2 = fit_depth(depth, Kw, 320, 240)
+    assert out.shape == (240, 320) and (K2.width, K2.height) == (320, 240)
+    assert K2.fx / K2.fy == pytest.approx(1.0, rel=1e-3)     # 533 x 400 crop: almost 4:3
+    u2, v2 = project(p, K2)
+    assert out[int(round(v2)), int(round(u2))] == 600.0
+    q = backproject(np.array(u2), np.array(v2), np.array(0.6), K2)
+    assert np.allclose(q, p, atol=2e-3)
+
+
+def test_synthetic_source_renders_a_noisy_hand():
+    src = SyntheticSource()
+    try:
+        a, b = src.read(), src.read()
+        assert a.depth_mm.shape == (240, 320) and (a.depth_mm > 0).mean() > 0.05
+        assert b.t == pytest.approx(1 / 30) and b.truth is not None
+    finally:
+        src.close()
+
+
+# --------------------------------------------------------------------------- recording
+
+def test_record_folder_never_overwrites(tmp_path):
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "mine.txt").write_text("mine")
+    with pytest.raises(ValueError, match="not empty"):
+        check_record_folder(tmp_path / "full")
+    with pytest.raises(ValueError, match="does not exist"):
+        check_record_folder(tmp_path / "no" / "such")
+    r = FrameRecorder(tmp_path / "take")
+    src = SimpleNamespace(intrinsics=K, fps=30.0, hand="right", kind="camera", name="OAK-D camera x")
+    for i in range(3):
+        r.write(src, np.full((240, 320), 700.0 + i, np.float32), t=5.0 + i / 30)
+    r.close()
+    rec = RecordingReader(tmp_path / "take")
+    assert len(rec) == 3 and rec.meta.source == "oak-d"
+    assert rec.timestamps[0] == 0.0 and rec.depth_mm(2)[0, 0] == 702.0
+
+
+# --------------------------------------------------------------------------- the engine
+
+class FakeTracker:
+    """Hand states from the synthetic source's own performance (no depth processing)."""
+
+    def __init__(self, K, hand, perf=None):
+        self.K, self.model, self.perf, self.frames = K, HandModel(), perf, 0
+
+    def update(self, depth, t=None):
+        self.frames += 1
+        if self.perf is None:
+            return SimpleNamespace(hand_found=False, pose=None, fingertips={}, model_fingertips={},
+                                   points=None, timing_ms={"total": 1.0})
+        pose = self.perf.pose_at(t % self.perf.duration)
+        tips = self.model.forward(pose).fingertips
+        d = {f: tips[i] for i, f in enumerate(FINGERS)}
+        return SimpleNamespace(hand_found=True, pose=pose, fingertips=d, model_fingertips=d,
+                               points=tips, timing_ms={"detect": 1.0, "total": 2.0})
+
+
+def wait_for(cond, timeout=20.0):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_a_recording_that_ends_stops_cleanly(tmp_path):
+    rec = write_recording(tmp_path / "r", n=6)
+    inst = Instrument(AppConfig(), lambda spec: RecordingSource(spec, loop=False),
+                      tracker_factory=lambda K, hand: FakeTracker(K, hand))
+    inst.start(RecordingSource(rec, loop=False))
+    assert wait_for(lambda: inst.snapshot().status.startswith("ended"))
+    assert inst.snapshot().frames == 6 and inst._thread.is_alive()
+    inst.request_source(str(rec))                   # choosing it again plays it again
+    assert wait_for(lambda: inst.snapshot().frames == 6 and inst.snapshot().status == "playing"
+                    or inst.snapshot().status.startswith("ended"))
+    inst.stop()
+    assert not inst._thread.is_alive()
+
+
+def test_a_looping_recording_keeps_playing(tmp_path):
+    rec = write_recording(tmp_path / "r", n=3)
+    trackers = []
+    inst = Instrument(AppConfig(), lambda spec: None,
+                      tracker_factory=lambda K, hand: trackers.append(FakeTracker(K, hand)) or trackers[-1])
+    inst.start(RecordingSource(rec, loop=True))
+    assert wait_for(lambda: inst.snapshot().frames >= 8)
+    assert inst.snapshot().status == "playing"
+    inst.stop()
+
+
+def test_notes_reach_sound_water_feed_and_listeners():
+    from app.performance import melody
+
+    perf = melody()
+    played = []
+    sound = SimpleNamespace(play=lambda i, v: played.append(i), close=lambda: None, muted=False, volume=1.0)
+    inst = Instrument(AppConfig(), lambda spec: None, local_sound=sound,
+                      tracker_factory=lambda K, hand: FakeTracker(K, hand, perf))
+    heard = []
+    inst.listeners.append(heard.append)
+    src = SyntheticSource(noise=False)
+    inst.start(src)
+    assert wait_for(lambda: inst.note_count >= 3, timeout=60)
+    inst.set_sound(False)
+    n_played = len(played)
+    assert wait_for(lambda: inst.note_count >= 4, timeout=60)
+    inst.stop()
+    assert [n.finger for n in heard[:3]] == [e.finger for e in perf.expected[:3]]
+    assert len(played) == n_played                 # sound off: nothing more played here
+    inst.step_water(0.05)
+    assert inst.water.glow.max() > 0 and np.abs(inst.water.u).max() > 0
+    html = feed_html(inst.recent_notes(), inst.sound_on, inst.volume)
+    assert f'data-seq="{inst.note_count}"' in html and 'data-sound="0"' in html
+
+
+def test_an_unavailable_source_keeps_the_current_one(tmp_path):
+    rec = write_recording(tmp_path / "r", n=3)
+
+    def opener(spec):
+        raise SourceError("no OAK-D camera found (searched for 3 s)")
+
+    inst = Instrument(AppConfig(), opener, tracker_factory=lambda K, hand: FakeTracker(K, hand))
+    inst.start(RecordingSource(rec, loop=True))
+    assert wait_for(lambda: inst.snapshot().frames > 2)
+    inst.request_source("camera")
+    assert wait_for(lambda: "still playing" in inst.snapshot().status)
+    frames = inst.snapshot().frames
+    assert wait_for(lambda: inst.snapshot().frames > frames + 2)
+    inst.stop()
+
+
+# --------------------------------------------------------------------------- the page
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_page_builds_and_updates_without_a_browser():
+    import viser
+
+    from app.performance import melody
+    from app.ui import InstrumentUI
+
+    perf = melody()
+    inst = Instrument(AppConfig(), lambda spec: None,
+                      tracker_factory=lambda K, hand: FakeTracker(K, hand, perf))
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        assert server.get_host() == "127.0.0.1"
+        inst.start(SyntheticSource(noise=False))
+        assert wait_for(lambda: inst.snapshot().model is not None)
+        ui = InstrumentUI(server, inst, AppConfig(), {"synthetic hand": "synthetic"},
+                          "synthetic hand", sound_paths())
+        assert wait_for(lambda: inst.note_count >= 1, timeout=60)
+        for _ in range(5):
+            ui.update(0.05)
+        assert ui.hand_mesh.visible and ui.hand_mesh.vertices.shape[1] == 3
+        assert 'class="wo-note"' in ui.feed.content
+        assert "fps" in ui.status.content
+    finally:
+        inst.stop()
+        server.stop()
+
+
+def test_browser_audio_html_runs_no_script():
+    html = sound_button_html(sound_paths())
+    assert "<script" not in html.lower()
+    assert html.count('data-s') >= 5 and 'onclick="' in html and "AudioContext" in html
+    notes = [LoggedNote(i + 1, i % 5, 0.5, 0.5, time.time()) for i in range(3)]
+    feed = feed_html(notes, True, 0.8)
+    assert 'data-seq="3"' in feed and 'data-events="1:0:0.500,2:1:0.500,3:2:0.500"' in feed
+    assert feed.count('class="wo-note"') == 3
+
+
+# --------------------------------------------------------------------------- the command line
+
+def test_help():
+    res = run_app("--help")
+    assert res.returncode == 0
+    for word in ("--source", "--host", "--port", "--record", "--loop", "127.0.0.1", "8080"):
+        assert word in res.stdout
+
+
+def test_cli_errors_are_one_line(tmp_path):
+    one_line_error(run_app("--source", tmp_path / "nope"), "nope", "does not exist")
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "a.txt").write_text("x")
+    one_line_error(run_app("--source", tmp_path / "notes"), "not a recording")
+    one_line_error(run_app("--source", "synthetic", "--record", tmp_path / "notes"), "not empty")
+    assert (tmp_path / "notes" / "a.txt").read_text() == "x"
+    one_line_error(run_app("--port", "0"), "--port")
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "meta.json").write_text("{oops")
+    one_line_error(run_app("--source", tmp_path / "bad"), "meta.json", "malformed")
+
+
+def test_no_camera_attached_is_a_one_line_error_in_bounded_time():
+    t0 = time.monotonic()
+    one_line_error(run_app("--source", "camera"), "no OAK-D camera found")
+    assert time.monotonic() - t0 < 20
