@@ -189,19 +189,27 @@ class FingertipDetector:
         # beyond the paper: the graph may be built on every s-th pixel (s = grid_step), the
         # 8-neighbourhood then spanning s pixels; vertex pixels are reported at full resolution
         s = max(1, int(cfg.grid_step))
+        # F_V is the hand: the bit of wrist the parser labels forearm is left out (the paper's
+        # detection cuts the forearm off; its parts are palm and fingers only)
+        hand = labels[det.pixels[:, 0], det.pixels[:, 1]] != LABELS["forearm"]
+        if not hand.any():
+            hand[:] = True
         if s == 1:
-            g = point_graph(det.pixels, det.points, det.mask.shape, cfg.tau_m * self.scale)
+            g = point_graph(det.pixels[hand], det.points[hand], det.mask.shape,
+                            cfg.tau_m * self.scale)
         else:
-            v, u = det.pixels.T
+            v, u = det.pixels[hand].T
             pts_img = np.zeros(det.mask.shape + (3,))
-            pts_img[v, u] = det.points
-            g = pixel_graph(det.mask[::s, ::s], pts_img[::s, ::s], cfg.tau_m * self.scale * s)
+            pts_img[v, u] = det.points[hand]
+            mask = np.zeros(det.mask.shape, bool)
+            mask[v, u] = True
+            g = pixel_graph(mask[::s, ::s], pts_img[::s, ::s], cfg.tau_m * self.scale * s)
             g.pixels = g.pixels * s
         lab = labels[g.pixels[:, 0], g.pixels[:, 1]].astype(np.int64)
         # beta: 1 inside a part, beta_across between two (cells without an edge stay inf)
         w8 = np.where(lab[:, None] == lab[g.neighbours], g.lengths8, cfg.beta_across * g.lengths8)
         src = g.nearest_vertex(det.palm_px)
-        graph = self._connect(g, w8, src, cfg.passes)
+        graph = self._connect(g, w8, src)
         t1 = time.perf_counter()
         cands = self._candidates(graph, g.points, src, lab, reweight)
         t2 = time.perf_counter()
@@ -213,10 +221,10 @@ class FingertipDetector:
 
     # ---- graph connectivity
     @staticmethod
-    def _connect(g, w8: np.ndarray, src: int, slots: int) -> SearchGraph:
+    def _connect(g, w8: np.ndarray, src: int) -> SearchGraph:
         """The search graph of ``g`` with weights ``w8``, every connected component joined to
-        the palm centre's by its nearest vertices; ``slots`` spare edges for the shortcuts."""
-        graph = SearchGraph(g.neighbours, w8, src, slots)
+        the palm centre's by its nearest vertices."""
+        graph = SearchGraph(g.neighbours, w8, src)
         # on the symmetric matrix, strong components are the connected components (the
         # super-source is one of its own)
         _, comp = connected_components(graph.matrix, directed=True, connection="strong")
@@ -246,14 +254,7 @@ class FingertipDetector:
             d_g = dist[c]
             if not d_g > 0:
                 break
-            path = [c]
-            p = pred[c]
-            while 0 <= p < graph.n:
-                path.append(p)
-                p = pred[p]
-            if path[-1] != src:          # reached by a shortcut
-                path.append(src)
-            path = np.array(path[::-1])
+            path = graph.path(pred, c)
             hist = np.bincount(lab[path], minlength=_N_LABELS) + cfg.label_smoothing
             cand = Candidate(vertex=c, geodesic=float(first_dist[c]), path=path,
                              labels=hist / hist.sum())
@@ -263,9 +264,9 @@ class FingertipDetector:
             if k + 1 >= cfg.min_passes and len(names - {None}) == len(FINGERS):
                 break
             if not reweight:    # the original method of [16]: a zero-cost edge, nothing else
-                graph.set_slot(c, 1e-9)
+                graph.add_shortcut(c, 1e-9)
                 continue
-            graph.set_slot(c, cfg.alpha1 * d_g)                 # 1. the shortcut edge
+            graph.add_shortcut(c, cfg.alpha1 * d_g)             # 1. the shortcut edge
             fs[path] = biquadratic_shrink(dist[path], d_g, cfg.alpha2)   # 2. shrink the path
             graph.scale_incident(fs, path)
             fs[path] = 1.0

@@ -125,84 +125,89 @@ class SearchGraph:
     (the path reweighting of section 7).
 
     One CSR matrix over the N vertices plus a super-source S = N, from which every search
-    starts: S has a zero-weight edge to ``source`` and ``slots`` spare edges, each set later to
-    a target and a weight with :meth:`set_slot` (a shortcut from ``source``: the distance of
-    ``source`` from S is 0). The undirected edges of ``neighbours`` / ``weights`` (tables as
-    in :class:`PixelGraph`) are stored in both directions, and so are those of
-    :meth:`add_edges`.
+    starts: S has an edge to every vertex, of weight 0 to ``source`` and inf (no edge) to the
+    others until :meth:`add_shortcut` gives one a weight (a shortcut from ``source``, whose
+    distance from S is 0). The undirected edges of ``neighbours`` / ``weights`` (tables as in
+    :class:`PixelGraph`) are stored in both directions, and so are those of :meth:`add_edges`.
     """
 
-    def __init__(self, neighbours: np.ndarray, weights: np.ndarray, source: int, slots: int):
-        n, C = neighbours.shape
-        self.n, self.source, self.slots = n, source, slots
+    def __init__(self, neighbours: np.ndarray, weights: np.ndarray, source: int):
+        self.n, self.source = len(neighbours), source
         valid = neighbours >= 0
-        cells = np.cumsum(valid.ravel(), dtype=np.int32) - 1   # CSR position of each cell
         self.counts = valid.sum(1)
         self._cols = neighbours[valid]
         self._data = weights[valid]
-        # the reverse entry of the edge at (v, k) is at (neighbour, C - 1 - k)
-        self.reverse = cells.take((neighbours * C + (C - 1 - np.arange(C)))[valid])
         self._build()
 
     def _build(self) -> None:
-        n, m, k = self.n, len(self._cols), self.slots + 1
+        n, m = self.n, len(self._cols)
         indptr = np.empty(n + 2, np.int32)
         indptr[0] = 0
         np.cumsum(self.counts, out=indptr[1:n + 1])
-        indptr[n + 1] = m + k
-        data = np.empty(m + k)
+        indptr[n + 1] = m + n
+        data = np.empty(m + n)
         data[:m] = self._data
-        data[m] = 0.0
-        data[m + 1:] = np.inf
-        cols = np.empty(m + k, np.int32)
+        data[m:] = np.inf
+        data[m + self.source] = 0.0
+        cols = np.empty(m + n, np.int32)
         cols[:m] = self._cols
-        cols[m:] = self.source
+        cols[m:] = np.arange(n)
         self.matrix = sp.csr_matrix((data, cols, indptr), shape=(n + 1, n + 1))
         self.data = self.matrix.data            # the matrix's own arrays, changed in place
         self.indices = self.matrix.indices
         self.indptr = self.matrix.indptr
-        self.slot_pos = m + 1 + np.arange(self.slots)
-        self.used_slots = 0
+        self.from_s = self.data[m:]             # view: the weights of the edges S -> v
 
     def add_edges(self, a: np.ndarray, b: np.ndarray, w: np.ndarray) -> None:
         """Add the undirected edges (a, b) of weights w (before any search)."""
-        m, e = len(self._cols), len(a)
         ra, rb = np.r_[a, b], np.r_[b, a]                       # both directions
         order = np.argsort(ra, kind="stable")
         ins = np.cumsum(self.counts)[ra[order]]                 # at the end of each row
-        new_pos = np.arange(m) + np.cumsum(np.bincount(ins, minlength=m + 1))[:m]
-        pos = np.empty(2 * e, np.int64)                          # where the new entries go
-        pos[order] = ins + np.arange(2 * e)
         self._cols = np.insert(self._cols, ins, rb[order])
         self._data = np.insert(self._data, ins, np.r_[w, w][order])
-        self.reverse = np.insert(new_pos[self.reverse], ins, pos[(order + e) % (2 * e)])
         self.counts = self.counts + np.bincount(ra, minlength=self.n)
         self._build()
 
-    def set_slot(self, target: int, weight: float) -> None:
-        """Point the next spare edge from the source at ``target`` with ``weight``."""
-        p = self.slot_pos[self.used_slots]
-        self.indices[p] = target
-        self.data[p] = weight
-        self.used_slots += 1
+    def add_shortcut(self, target: int, weight: float) -> None:
+        """An edge of ``weight`` from the source to ``target``."""
+        self.from_s[target] = min(self.from_s[target], weight)
 
-    def scale_incident(self, factor: np.ndarray, vertices: np.ndarray) -> None:
-        """Multiply the weight of every edge (p, q) touching ``vertices`` by
-        min(factor[p], factor[q]) (``factor``, of length N, is 1 off ``vertices``); the source's
-        spare edges are left as they are."""
+    def _entries(self, vertices: np.ndarray):
+        """CSR positions of the edges leaving ``vertices``, and their ends."""
         start, stop = self.indptr[vertices], self.indptr[vertices + 1]
         counts = stop - start
         idx = np.repeat(start - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
-        cols = self.indices[idx]
-        f = np.minimum(np.repeat(factor[vertices], counts), factor[cols])
-        self.data[idx] *= f
+        return idx, self.indices[idx], counts
+
+    def scale_incident(self, factor: np.ndarray, vertices: np.ndarray) -> None:
+        """Multiply the weight of every edge (p, q) touching ``vertices`` by
+        min(factor[p], factor[q]) (``factor``, of length N, at most 1, is 1 off ``vertices``);
+        shortcuts are left as they are."""
+        idx, ends, counts = self._entries(vertices)
+        self.data[idx] *= np.minimum(np.repeat(factor[vertices], counts), factor[ends])
+        # the same edges the other way: the entries of the neighbours into ``vertices``
         inside = np.zeros(self.n, bool)
         inside[vertices] = True
-        out = ~inside[cols]                                      # their reverse entries
-        self.data[self.reverse[idx[out]]] *= f[out]
+        nb = np.zeros(self.n, bool)
+        nb[ends] = True
+        idx, ends, _ = self._entries(np.flatnonzero(nb & ~inside))
+        into = inside[ends]
+        self.data[idx[into]] *= factor[ends[into]]
 
     def search(self):
-        """Dijkstra from the source: distances (N,) and predecessors (N,), where the source
-        and the targets reached by a spare edge have predecessor N (the super-source)."""
+        """Dijkstra from the source: distances (N,) and predecessors (N,); the source and the
+        vertices reached by a shortcut have predecessor N (see :meth:`path`)."""
         d, p = dijkstra(self.matrix, directed=True, indices=self.n, return_predecessors=True)
         return d[:-1], p[:-1]
+
+    def path(self, pred: np.ndarray, target: int) -> np.ndarray:
+        """Vertices of the shortest path from the source to ``target`` (``pred`` of
+        :meth:`search`)."""
+        path = [target]
+        p = pred[target]
+        while 0 <= p < self.n:
+            path.append(p)
+            p = pred[p]
+        if path[-1] != self.source:                              # reached by a shortcut
+            path.append(self.source)
+        return np.array(path[::-1])
