@@ -152,10 +152,21 @@ class PoseConfig:
     #: range of rz (degrees). The paper's eq. (1) allows -90 .. 90 (fingers upward); real
     #: users point their fingers anywhere, so the tracker allows the whole circle
     rz_range_deg: tuple = (-180.0, 180.0)
+    #: "ours": free-space term (chains fitted without a tip): points at these shares along
+    #: the two distal segments must not lie in front of the observed surface by more than
+    #: the margin (mm); the weight is per finger, against the fingertip's squared error (m^2)
+    free_space_samples: tuple = (0.3, 0.6)
+    free_space_margin_mm: float = 25.0
+    free_space_weight: float = 2e-3
+    #: "ours": a detected tip is dropped when the finger's points and free space cost this
+    #: much more (same units as the IK cost, m^2) with it than without it (0 = never)
+    tip_doubt: float = 3e-4
     #: "ours": ICP of the model palm onto the palm points (iterations, points, pair cut-off)
     palm_icp_iterations: int = 4
     palm_icp_points: int = 250
     palm_icp_max_pair_m: float = 0.015
+    #: ... and whether it may move the palm centre (else it only turns the hand about it)
+    palm_icp_translation: bool = True
     #: "ours": the detected (visible-surface) tip lies this far in front of the model's
     #: fingertip and this far short of it along the finger (measured on synthetic sequences)
     tip_depth_offset_m: float = 0.0027

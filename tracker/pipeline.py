@@ -152,7 +152,7 @@ class Tracker:
             init, ref = True, self._initial_pose(det)
         passes = self.config.init_passes if init else 1
         for _ in range(passes):
-            state = self._track(det, ref, timing)
+            state = self._track(det, ref, timing, depth_mm)
             ref = state.pose
         state.frame, state.t, state.initialized = frame, t, init
         if s > 1:
@@ -165,7 +165,7 @@ class Tracker:
         state.timing_ms = timing
         return state
 
-    def _track(self, det: Detection, ref: Pose, timing: dict) -> HandState:
+    def _track(self, det: Detection, ref: Pose, timing: dict, depth_mm: np.ndarray) -> HandState:
         t1 = time.perf_counter()
         ctx = self.parser.prepare(det, ref)
         labels = self.parser.classify(ctx, self.parse_mode).labels
@@ -174,7 +174,7 @@ class Tracker:
         t3 = time.perf_counter()
         positions = {f: (tips.tips[f].position if f in tips.tips else None) for f in FINGERS}
         res = self.estimator.estimate(det, labels, positions, ref, prior=None, mode=self.pose_mode,
-                                      rotation_hint=ctx.pose.rotation)
+                                      rotation_hint=ctx.pose.rotation, depth_mm=depth_mm)
         t4 = time.perf_counter()
         for k, dt in zip(STAGES[1:], (t2 - t1, t3 - t2, t4 - t3)):
             timing[k] = timing.get(k, 0.0) + dt * 1e3

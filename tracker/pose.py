@@ -260,8 +260,13 @@ class PoseEstimator:
     # ---- section 8.2
     def solve_fingers(self, pose: Pose, targets: dict[str, np.ndarray | None],
                       finger_points: dict[str, np.ndarray] | None = None,
-                      prior: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+                      prior: np.ndarray | None = None,
+                      depth_mm: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
         """CCD of eq. (9) for the five chains at the global pose of ``pose``.
+
+        With ``depth_mm`` (the frame, mode "ours"), a model finger that would lie in front of
+        what the camera sees (over background, or nearer than the observed surface) pays a
+        free-space penalty: an observed curled finger then cannot be fitted stretched.
 
         ``targets`` are detected fingertips (camera frame); ``finger_points`` the points labelled
         as each finger (used by mode "ours"); ``prior`` the free angles (5, 3) predicted for this
@@ -293,48 +298,91 @@ class PoseEstimator:
                 pts[i, :len(p)] = to_hand(p)
                 n_pts[i] = len(p)
         use_pts = n_pts > 0
-        active = has_tip | use_pts
         w_pts = np.where(n_pts > 0, cfg.points_weight / np.maximum(n_pts, 1), 0.0)
         valid = np.arange(pts.shape[1])[None, :] < n_pts[:, None] if pts is not None else None
         w_prior = cfg.prior_weight
+        Rc = R * self._mirror[None, :]                       # hand frame -> camera (mirrored)
+        K = self.K
+        seg_t = np.asarray(cfg.free_space_samples)           # positions along segments 2 and 3
 
-        def cost(cand: np.ndarray) -> np.ndarray:            # cand (5, B, 3) -> (5, B)
+        def free_space(J: np.ndarray) -> np.ndarray:         # (5, B, 4, 3) -> (5, B)
+            a, b = J[:, :, 1:3], J[:, :, 2:4]                # segments 2 and 3 (PIP.., DIP..)
+            S = a[:, :, :, None] + (b - a)[:, :, :, None] * seg_t[None, None, None, :, None]
+            P = S.reshape(5, -1, 3) @ Rc.T + pose.palm_center
+            z = -P[..., 2]
+            u = np.round(K.fx * P[..., 0] / z + K.cx).astype(int)
+            v = np.round(-K.fy * P[..., 1] / z + K.cy).astype(int)
+            inside = (u >= 0) & (u < depth_mm.shape[1]) & (v >= 0) & (v < depth_mm.shape[0])
+            d_obs = np.where(inside, depth_mm[np.clip(v, 0, depth_mm.shape[0] - 1),
+                                              np.clip(u, 0, depth_mm.shape[1] - 1)], 0.0)
+            # in front of the observed surface by more than the margin (or over a far
+            # background); no reading is not evidence (dropouts)
+            gap = np.where(d_obs > 0, d_obs - z * 1e3 - cfg.free_space_margin_mm, 0.0)
+            bad = np.clip(gap / cfg.free_space_margin_mm, 0.0, 1.0)
+            return bad.reshape(5, J.shape[1], -1).mean(-1)
+
+        def cost(cand: np.ndarray, tip: np.ndarray = has_tip) -> np.ndarray:   # (5, B, 3) -> (5, B)
             J = ch.joints(cand)
-            c = np.where(has_tip[:, None], ((J[:, :, 3] - tgt[:, None]) ** 2).sum(-1), 0.0)  # eq. (9)
+            c = np.where(tip[:, None], ((J[:, :, 3] - tgt[:, None]) ** 2).sum(-1), 0.0)  # eq. (9)
             if pts is not None and use_pts.any():
                 d = _segment_distance(pts, J, ch.radii)
                 d = np.minimum(d, cfg.point_truncation_m) ** 2
                 c = c + w_pts[:, None] * np.where(valid[:, None, :], d, 0.0).sum(-1)
+            if depth_mm is not None and cfg.free_space_weight > 0:
+                # only for chains fitted without a tip: a believed tip already places the
+                # finger, and the term would only add the silhouette's noise to it
+                c = c + np.where(tip, 0.0, cfg.free_space_weight)[:, None] * free_space(J)
             return c + w_prior * ((cand - free0[:, None]) ** 2).sum(-1)
 
-        free0 = free.copy()
-        if has_tip.any():
-            # start each chain with a tip from the closed-form reach, when it fits better
-            start = np.where(has_tip[:, None], ch.reach(tgt), free)
-            both = np.stack([free, start], 1)
-            free = both[np.arange(5), np.argmin(cost(both), 1)]
         steps = np.radians(np.asarray(cfg.ccd_steps_deg, float))
         steps = np.concatenate([-steps[::-1], [0.0], steps])
-        for _ in range(cfg.ccd_sweeps):
-            for j in (2, 1, 0):                              # distal to proximal, as CCD does
-                # exact-enough 1D minimization: multi-scale offsets around the current value
-                vals = np.clip(free[:, j, None] + steps[None], ch.lo[:, j, None], ch.hi[:, j, None])
-                cand = np.repeat(free[:, None], len(steps), 1)
-                cand[:, :, j] = vals
-                best = np.argmin(cost(cand), 1)
-                free[:, j] = np.where(active, vals[np.arange(5), best], free[:, j])
+
+        def descend(free: np.ndarray, tip: np.ndarray) -> np.ndarray:
+            free = free.copy()
+            if tip.any():
+                # start each chain with a tip from the closed-form reach, when it fits better
+                start = np.where(tip[:, None], ch.reach(tgt), free)
+                both = np.stack([free, start], 1)
+                free = both[np.arange(5), np.argmin(cost(both, tip), 1)]
+            go = tip | use_pts
+            for _ in range(cfg.ccd_sweeps):
+                for j in (2, 1, 0):                          # distal to proximal, as CCD does
+                    # exact-enough 1D minimization: multi-scale offsets around the current value
+                    vals = np.clip(free[:, j, None] + steps[None], ch.lo[:, j, None], ch.hi[:, j, None])
+                    cand = np.repeat(free[:, None], len(steps), 1)
+                    cand[:, :, j] = vals
+                    best = np.argmin(cost(cand, tip), 1)
+                    free[:, j] = np.where(go, vals[np.arange(5), best], free[:, j])
+            return free
+
+        free0 = free.copy()
+        free = descend(free0, has_tip)
+        doubt = has_tip & use_pts
+        if cfg.tip_doubt > 0 and depth_mm is not None and doubt.any():
+            # beyond the paper: a curled finger's knuckle can pass for its tip. Fit the finger
+            # without its tip too; when what is seen of the finger (its points, free space)
+            # fits clearly better without it, the tip is not believed.
+            alt = descend(free0, np.zeros(5, bool))
+            none = np.zeros(5, bool)
+            c_tip = cost(free[:, None], none)[:, 0]
+            c_alt = cost(alt[:, None], none)[:, 0]
+            drop = doubt & (c_tip > c_alt + cfg.tip_doubt)
+            free = np.where(drop[:, None], alt, free)
+            has_tip = has_tip & ~drop
         fitted = {f: ("tip" if has_tip[i] else "points" if use_pts[i] else "predicted")
                   for i, f in enumerate(FINGERS)}
         return ch.angles_of(free, pose.angles), fitted
 
     def estimate(self, det, labels: np.ndarray, tips: dict[str, np.ndarray | None],
                  previous: Pose, prior: np.ndarray | None = None, mode: str = "ours",
-                 rotation_hint: np.ndarray | None = None) -> PoseResult:
+                 rotation_hint: np.ndarray | None = None,
+                 depth_mm: np.ndarray | None = None) -> PoseResult:
         """The pose of one frame: T_g from detection, theta_g from the palm (8.1), IK (8.2).
 
         ``det`` is the :class:`~tracker.detect.Detection`, ``labels`` the parsing, ``tips`` the
         detected fingertips, ``previous`` the last pose (for what cannot be measured),
-        ``rotation_hint`` the rotation used when no middle finger is seen (the parser's ICP).
+        ``rotation_hint`` the rotation used when no middle finger is seen (the parser's ICP),
+        ``depth_mm`` the whole frame (for the free-space term of mode "ours").
         """
         if mode not in MODES:
             raise ValueError(f"unknown pose mode {mode!r}; choose one of {', '.join(MODES)}")
@@ -365,7 +413,8 @@ class PoseEstimator:
         if mode == "ours":
             points = {f: det.points[lab == FINGER_LABEL[f]] for f in FINGERS}
             tips = self._tip_targets(tips, previous)
-        angles, fitted = self.solve_fingers(pose, tips, points, prior)
+        angles, fitted = self.solve_fingers(pose, tips, points, prior,
+                                            depth_mm=depth_mm if mode == "ours" else None)
         if any(v == "predicted" for v in fitted.values()):
             # a finger with nothing to fit (no tip; in "ours" not even labelled points) is
             # curled, its tip hidden: let it flex toward a curl rather than freeze
@@ -413,14 +462,18 @@ class PoseEstimator:
             B = self.model.global_transform(out)          # the palm bone is the hand frame
             v = sk.vertices[self._palm_idx] @ B[:3, :3].T + B[:3, 3]
             nrm = sk.normals[self._palm_idx] @ B[:3, :3].T
-            M = v[(nrm * -v).sum(1) > 0]
+            facing = (nrm * -v).sum(1) > 0
+            M = v[facing]
             if len(M) < 20:
                 break
             d, idx = cKDTree(M).query(P, distance_upper_bound=cfg.palm_icp_max_pair_m)
             ok = np.isfinite(d)
             if ok.sum() < cfg.min_palm_points:
                 break
-            R, t = kabsch(M[idx[ok]], P[ok])
+            src, dst = M[idx[ok]], P[ok]
+            R, t = kabsch(src, dst)
+            if not cfg.palm_icp_translation:
+                t = out.palm_center - R @ out.palm_center     # rotate about the palm centre
             out.rotation = np.clip(matrix_to_euler(R @ euler_to_matrix(*out.rotation)), lim[:, 0], lim[:, 1])
             out.palm_center = R @ out.palm_center + t
         return out
