@@ -88,9 +88,10 @@ class WaterConfig:
     #: a note of velocity 1 raises the surface this much, in a bump of this radius (m)
     strike_height: float = 0.06
     strike_radius: float = 0.035
-    #: the oscillators sit on an arc of this radius, centred below the pool's centre
+    #: the oscillators sit on an arc of this radius (centred at (0, arc_center_y)), bulging
+    #: toward -y
     arc_radius: float = 0.36
-    arc_center_y: float = -0.18
+    arc_center_y: float = 0.2
     arc_span_deg: float = 120.0
     #: an oscillator's glow after a strike fades with this time constant (s)
     glow_decay_s: float = 0.35

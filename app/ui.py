@@ -28,11 +28,11 @@ log = logging.getLogger("app")
 
 FINGER_COLORS = ((228, 26, 28), (255, 127, 0), (230, 190, 20), (77, 175, 74), (55, 126, 184))
 SKIN = (225, 185, 155)
-WATER = (38, 110, 190)
+WATER = (28, 96, 178)
 #: the pool: its centre in the camera frame, its side (m) and the height exaggeration
 POOL_CENTER = np.array([0.0, -0.2, -0.55])
 POOL_SIDE = 0.5
-HEIGHT_GAIN = 0.6
+HEIGHT_GAIN = 1.5
 #: local pool (x, y, height) -> camera frame: x -> x, y -> -z (away from the camera), h -> y
 POOL_WXYZ = (math.cos(-math.pi / 4), math.sin(-math.pi / 4), 0.0, 0.0)
 POOL_R = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
@@ -72,8 +72,12 @@ class InstrumentUI:
         s = self.server.scene
         s.set_up_direction("+y")
         cam = self.server.initial_camera
-        cam.position = (0.16, 0.16, -0.08)
-        cam.look_at = (0.0, -0.09, -0.56)
+        cam.position = (0.13, 0.2, -0.1)
+        cam.look_at = (0.0, -0.1, -0.55)
+        # dim environment, a low sun: the ripples show in the shading
+        s.configure_environment_map(environment_intensity=0.2)
+        s.configure_default_lights(True, cast_shadow=False)
+        s.add_light_directional("/sun", intensity=3.5, position=(0.5, 0.35, -0.3))
         s.add_camera_frustum("/depth_camera", fov=math.radians(45), aspect=4 / 3, scale=0.015,
                              color=(120, 120, 120), wxyz=(0.0, 0.0, 1.0, 0.0))
         water = self.instrument.water
@@ -81,7 +85,7 @@ class InstrumentUI:
             "/water/surface", water.vertices(HEIGHT_GAIN), water.faces, color=WATER,
             side="double", wxyz=POOL_WXYZ, position=tuple(POOL_CENTER), scale=POOL_SIDE,
             cast_shadow=False, receive_shadow=False)
-        ball = trimesh.creation.icosphere(subdivisions=2, radius=0.012)
+        ball = trimesh.creation.icosphere(subdivisions=2, radius=0.011)
         self.oscillators = []
         for i in range(5):
             x, y = water.positions[i]

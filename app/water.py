@@ -53,7 +53,8 @@ class WaterSurface:
         """Place the five oscillators for a ``"right"`` or ``"left"`` hand."""
         c = self.config
         half = math.radians(c.arc_span_deg) / 2
-        angles = np.linspace(math.pi / 2 - half, math.pi / 2 + half, 5)   # thumb at +x first
+        # an arc bulging toward -y (the viewer, in the page), thumb at +x first
+        angles = np.linspace(-math.pi / 2 + half, -math.pi / 2 - half, 5)
         if hand == "left":
             angles = angles[::-1]
         self.positions = np.stack([c.arc_radius * np.cos(angles),

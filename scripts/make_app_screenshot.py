@@ -1,0 +1,73 @@
+#!/usr/bin/env python3
+"""Screenshot of the app playing (``docs/app.png``): the synthetic hand, in headless Chromium.
+
+Starts ``python -m app --source synthetic`` on a free port, opens it with Playwright and
+Debian's ``/usr/bin/chromium`` (no browser download), enables sound, waits for a few notes and
+shoots the page a moment after one, while its oscillator glows and the water ripples.
+
+Usage: python scripts/make_app_screenshot.py [--out docs/app.png] [--notes 4]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default=str(ROOT / "docs" / "app.png"))
+    parser.add_argument("--notes", type=int, default=4, help="notes to wait for before the shot")
+    args = parser.parse_args(argv)
+    from playwright.sync_api import sync_playwright
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    log = Path("/tmp") / f"app-screenshot-{port}.log"
+    env = {**os.environ, "PYOPENGL_PLATFORM": "egl"}
+    with open(log, "w") as f:
+        proc = subprocess.Popen([sys.executable, "-m", "app", "--source", "synthetic", "--port", str(port),
+                                 "--no-local-sound"], cwd=ROOT, env=env, stdout=f, stderr=subprocess.STDOUT)
+    try:
+        while not re.search(r"open http://", log.read_text()):
+            if proc.poll() is not None:
+                sys.exit(f"the app exited: {log.read_text()}")
+            time.sleep(0.2)
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=ARGS)
+            page = browser.new_page(viewport={"width": 1400, "height": 820})
+            page.goto(f"http://127.0.0.1:{port}")
+            page.wait_for_selector("#wo-sound-btn", timeout=60_000)
+            page.click("#wo-sound-btn")
+            for close in page.locator(".mantine-Notification-closeButton").all():
+                close.click()                       # the "software WebGL" notice
+            seq = lambda: int(page.get_attribute("#wo-feed", "data-seq") or 0)  # noqa: E731
+            while seq() < args.notes:
+                time.sleep(0.2)
+            last = seq()
+            while seq() == last:                    # shoot just after a fresh note
+                time.sleep(0.05)
+            time.sleep(0.35)
+            page.screenshot(path=args.out)
+            browser.close()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=20)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
