@@ -136,6 +136,10 @@ def test_track_cli_skips_corrupt_frames(tmp_path):
     res, per = evaluate(track, RecordingReader(rec).ground_truth())
     assert res["local_pose_error_deg"] < 6.0
     assert res["fingertips_found_pct"] > 80.0
+    r = subprocess.run([sys.executable, "-m", "tracker", "eval", str(rec), "--track", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "local pose error" in r.stdout and "tracked on 91.7 %" in r.stdout
     line = json.loads(out.read_text().splitlines()[0])
     assert set(line) >= {"frame", "t", "hand_found", "palm_center", "global_rotation_deg", "angles_deg",
                          "fingertips", "fingertips_px", "model_fingertips", "timing_ms"}
