@@ -29,7 +29,7 @@ from .graph import SearchGraph, pixel_graph, point_graph
 from .model import FINGERS, LABELS, HandModel, HandShape
 
 _N_LABELS = 8
-_FINGER_LABELS = [LABELS[f] for f in FINGERS]
+_FINGER_LABELS = np.array([LABELS[f] for f in FINGERS])
 
 
 @dataclass
@@ -70,9 +70,11 @@ class FingertipResult:
 
 
 def biquadratic_shrink(d: np.ndarray, d_max: float, alpha2: float) -> np.ndarray:
-    """f_s: 1 at d = 0, alpha2 at d = d_max, non-increasing, quartic in d/d_max."""
-    x = np.clip(d / max(d_max, 1e-9), 0.0, 1.0)
-    return 1.0 - (1.0 - alpha2) * x ** 4
+    """f_s: 1 at d = 0, alpha2 at d = d_max, non-increasing, quartic in d/d_max (d >= 0)."""
+    x = np.minimum(d / max(d_max, 1e-9), 1.0)
+    x **= 4
+    x *= 1.0 - alpha2
+    return 1.0 - x
 
 
 def kl_divergence(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -104,8 +106,9 @@ def directed_hausdorff_matrix(paths: list[np.ndarray], points: np.ndarray | None
         return np.maximum.reduceat(nearest, starts, axis=0)                  # (k, k)
     ids, inv = np.unique(np.concatenate(paths), return_inverse=True)
     pts = points[ids]
-    nearest = np.minimum.reduceat(cdist(pts, pts)[:, inv], starts, axis=1)   # (U, k)
-    return np.maximum.reduceat(nearest[inv], starts, axis=0)                 # (k, k)
+    # (k, U): distance of each distinct vertex to each path (the matrix is symmetric)
+    nearest = np.minimum.reduceat(cdist(pts, pts)[inv], starts, axis=0)
+    return np.maximum.reduceat(nearest[:, inv], starts, axis=1).T            # (k, k)
 
 
 def k_medoids(D: np.ndarray, k: int, iterations: int = 20) -> np.ndarray:
@@ -246,19 +249,24 @@ class FingertipDetector:
         first_dist = None
         fs = np.ones(graph.n)
         names = set()
+        smooth = cfg.label_smoothing
         for k in range(cfg.passes):
             dist, pred = graph.search()
             if first_dist is None:
                 first_dist = dist
-            c = int(np.argmax(np.where(np.isfinite(dist), dist, -1.0)))
+            c = int(dist.argmax())
             d_g = dist[c]
+            if not np.isfinite(d_g):                 # (every vertex is reachable, normally)
+                c = int(np.argmax(np.where(np.isfinite(dist), dist, -1.0)))
+                d_g = dist[c]
             if not d_g > 0:
                 break
             path = graph.path(pred, c)
-            hist = np.bincount(lab[path], minlength=_N_LABELS) + cfg.label_smoothing
+            path_lab = lab[path]
+            hist = np.bincount(path_lab, minlength=_N_LABELS) + smooth
             cand = Candidate(vertex=c, geodesic=float(first_dist[c]), path=path,
-                             labels=hist / hist.sum())
-            self._name(cand, points, lab)
+                             labels=hist / (len(path) + _N_LABELS * smooth))
+            self._name(cand, points, path_lab, hist)
             cands.append(cand)
             names.add(cand.finger)
             if k + 1 >= cfg.min_passes and len(names - {None}) == len(FINGERS):
@@ -273,22 +281,27 @@ class FingertipDetector:
         return cands
 
     # ---- clustering and naming
-    def _name(self, c: Candidate, points: np.ndarray, g_lab: np.ndarray) -> None:
-        """Name ``c`` by the label dominating its path, if it ends on that finger."""
+    def _name(self, c: Candidate, points: np.ndarray, path_lab: np.ndarray,
+              hist: np.ndarray) -> None:
+        """Name ``c`` by the label dominating its path (labels ``path_lab``, histogram
+        ``hist``), if it ends on that finger."""
         cfg = self.cfg
-        name = FINGERS[int(np.argmax(c.labels[_FINGER_LABELS]))]     # the dominating label
-        label = LABELS[name]
+        if c.geodesic < cfg.min_reach_m * self.scale:
+            return
+        f = int(hist[_FINGER_LABELS].argmax())                # the dominating finger label
+        name = FINGERS[f]
         # the tip end of the path must be that finger: a curled finger's or the wrist's
         # extremum ends on palm or forearm
-        on = g_lab[c.path] == label
-        n_tail = len(c.path) - int(len(c.path) * (1 - cfg.tail_share))
-        share = float(on[len(on) - n_tail:].mean()) if n_tail else 0.0
-        if c.geodesic < cfg.min_reach_m * self.scale or share < cfg.min_label_share:
+        on = path_lab == _FINGER_LABELS[f]
+        n = len(on)
+        n_tail = n - int(n * (1 - cfg.tail_share))
+        share = np.count_nonzero(on[n - n_tail:]) / n_tail if n_tail else 0.0
+        if share < cfg.min_label_share:
             return
         # beyond the paper: the stretch of path on the finger must be a good part of the
         # finger's length; a curled finger shows a foreshortened stub ending at a knuckle
-        both = on[1:] & on[:-1]
-        seg = points[c.path[1:][both]] - points[c.path[:-1][both]]
+        p = points[c.path]
+        seg = (p[1:] - p[:-1])[on[1:] & on[:-1]]
         finger_len = float(np.sqrt((seg * seg).sum(1)).sum())
         if finger_len >= cfg.min_finger_share * self.finger_lengths[name]:
             c.finger, c.share = name, share

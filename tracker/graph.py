@@ -132,11 +132,18 @@ class SearchGraph:
     """
 
     def __init__(self, neighbours: np.ndarray, weights: np.ndarray, source: int):
-        self.n, self.source = len(neighbours), source
+        n, C = neighbours.shape
+        self.n, self.source = n, source
         valid = neighbours >= 0
+        cells = np.cumsum(valid.ravel(), dtype=np.int32) - 1   # CSR position of each cell
         self.counts = valid.sum(1)
         self._cols = neighbours[valid]
         self._data = weights[valid]
+        # the reverse entry of the edge at (v, k) is at (neighbour, C - 1 - k)
+        self._reverse = cells.take((neighbours * C + (C - 1 - np.arange(C)))[valid])
+        # CSR positions of the edges leaving each vertex, -1 for none (a table as neighbours)
+        self._pos = np.where(valid, cells.reshape(n, C), -1)
+        self._inside = np.zeros(n, bool)
         self._build()
 
     def _build(self) -> None:
@@ -160,39 +167,41 @@ class SearchGraph:
 
     def add_edges(self, a: np.ndarray, b: np.ndarray, w: np.ndarray) -> None:
         """Add the undirected edges (a, b) of weights w (before any search)."""
+        m, e = len(self._cols), len(a)
         ra, rb = np.r_[a, b], np.r_[b, a]                       # both directions
         order = np.argsort(ra, kind="stable")
         ins = np.cumsum(self.counts)[ra[order]]                 # at the end of each row
+        new_pos = np.arange(m) + np.cumsum(np.bincount(ins, minlength=m + 1))[:m]
+        pos = np.empty(2 * e, np.int64)                          # where the new entries go
+        pos[order] = ins + np.arange(2 * e)
         self._cols = np.insert(self._cols, ins, rb[order])
         self._data = np.insert(self._data, ins, np.r_[w, w][order])
+        self._reverse = np.insert(new_pos[self._reverse], ins, pos[(order + e) % (2 * e)])
         self.counts = self.counts + np.bincount(ra, minlength=self.n)
         self._build()
+        j = np.arange(int(self.counts.max()))
+        self._pos = np.where(j < self.counts[:, None], self.indptr[:-2, None] + j, -1)
 
     def add_shortcut(self, target: int, weight: float) -> None:
         """An edge of ``weight`` from the source to ``target``."""
         self.from_s[target] = min(self.from_s[target], weight)
 
-    def _entries(self, vertices: np.ndarray):
-        """CSR positions of the edges leaving ``vertices``, and their ends."""
-        start, stop = self.indptr[vertices], self.indptr[vertices + 1]
-        counts = stop - start
-        idx = np.repeat(start - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
-        return idx, self.indices[idx], counts
-
     def scale_incident(self, factor: np.ndarray, vertices: np.ndarray) -> None:
         """Multiply the weight of every edge (p, q) touching ``vertices`` by
-        min(factor[p], factor[q]) (``factor``, of length N, at most 1, is 1 off ``vertices``);
-        shortcuts are left as they are."""
-        idx, ends, counts = self._entries(vertices)
-        self.data[idx] *= np.minimum(np.repeat(factor[vertices], counts), factor[ends])
-        # the same edges the other way: the entries of the neighbours into ``vertices``
-        inside = np.zeros(self.n, bool)
+        min(factor[p], factor[q]) (``factor``, of length N, is 1 off ``vertices``); shortcuts
+        are left as they are."""
+        pos = self._pos[vertices]
+        valid = pos >= 0
+        idx = pos[valid]
+        ends = self.indices[idx]
+        f = np.minimum(np.broadcast_to(factor[vertices][:, None], pos.shape)[valid], factor[ends])
+        self.data[idx] *= f
+        # the same edges the other way, where the other end is not in ``vertices``
+        inside = self._inside
         inside[vertices] = True
-        nb = np.zeros(self.n, bool)
-        nb[ends] = True
-        idx, ends, _ = self._entries(np.flatnonzero(nb & ~inside))
-        into = inside[ends]
-        self.data[idx[into]] *= factor[ends[into]]
+        out = ~inside[ends]
+        inside[vertices] = False
+        self.data[self._reverse[idx[out]]] *= f[out]
 
     def search(self):
         """Dijkstra from the source: distances (N,) and predecessors (N,); the source and the
