@@ -212,9 +212,12 @@ class FingertipDetector:
         # beta: 1 inside a part, beta_across between two (cells without an edge stay inf)
         w8 = np.where(lab[:, None] == lab[g.neighbours], g.lengths8, cfg.beta_across * g.lengths8)
         src = g.nearest_vertex(det.palm_px)
-        graph = self._connect(g, w8, src)
+        graph = SearchGraph(g.neighbours, w8, src)
+        first = graph.search()
+        if not np.isfinite(first[0]).all():
+            first = self._connect(g, graph, *first)
         t1 = time.perf_counter()
-        cands = self._candidates(graph, g.points, src, lab, reweight)
+        cands = self._candidates(graph, first, g.points, lab, reweight)
         t2 = time.perf_counter()
         clusters, tips = self._select(cands, g, lab, cluster)
         t3 = time.perf_counter()
@@ -224,26 +227,29 @@ class FingertipDetector:
 
     # ---- graph connectivity
     @staticmethod
-    def _connect(g, w8: np.ndarray, src: int) -> SearchGraph:
-        """The search graph of ``g`` with weights ``w8``, every connected component joined to
-        the palm centre's by its nearest vertices."""
-        graph = SearchGraph(g.neighbours, w8, src)
+    def _connect(g, graph: SearchGraph, dist: np.ndarray, pred: np.ndarray):
+        """Join every connected component of ``graph`` to the palm centre's by their nearest
+        vertices; ``dist``, ``pred``: the search from the palm centre before, which reached
+        its component only; returns them for the joined graph."""
         # on the symmetric matrix, strong components are the connected components (the
         # super-source is one of its own)
         _, comp = connected_components(graph.matrix, directed=True, connection="strong")
-        comp = comp[:-1]
-        main = comp == comp[src]
-        if main.all():
-            return graph
-        a, b, w = _nearest_pairs(g, comp, main)
-        graph.add_edges(a, b, w + 1e-6)
-        return graph
+        main = np.isfinite(dist)
+        other, a, w = _nearest_pairs(g, comp[:-1], main)
+        entries = graph.add_edges(other, a, w + 1e-6)
+        # the joined components from their one edge in: the rest keeps its distances
+        d, p = graph.search_from(other, dist[a] + graph.data[entries[1]], cut=entries[0])
+        dist, pred = dist.copy(), pred.copy()
+        dist[~main], pred[~main] = d[~main], p[~main]
+        pred[other] = a
+        return dist, pred
 
     # ---- geodesic extrema with path reweighting
-    def _candidates(self, graph: SearchGraph, points, src: int, lab,
+    def _candidates(self, graph: SearchGraph, first, points, lab,
                     reweight: bool) -> list[Candidate]:
-        """K passes of Dijkstra over ``graph`` (its weights are changed in place): at least
-        min_passes, then until every finger has a named candidate, at most ``passes``."""
+        """K passes of Dijkstra over ``graph`` (its weights are changed in place), the first
+        one given (``first``: distances, predecessors): at least min_passes, then until every
+        finger has a named candidate, at most ``passes``."""
         cfg = self.cfg
         cands: list[Candidate] = []
         first_dist = None
@@ -251,7 +257,7 @@ class FingertipDetector:
         names = set()
         smooth = cfg.label_smoothing
         for k in range(cfg.passes):
-            dist, pred = graph.search()
+            dist, pred = first if k == 0 else graph.search()
             if first_dist is None:
                 first_dist = dist
             c = int(dist.argmax())

@@ -165,8 +165,9 @@ class SearchGraph:
         self.indptr = self.matrix.indptr
         self.from_s = self.data[m:]             # view: the weights of the edges S -> v
 
-    def add_edges(self, a: np.ndarray, b: np.ndarray, w: np.ndarray) -> None:
-        """Add the undirected edges (a, b) of weights w (before any search)."""
+    def add_edges(self, a: np.ndarray, b: np.ndarray, w: np.ndarray):
+        """Add the undirected edges (a, b) of weights w (before any reweighting); returns the
+        CSR positions of the entries a -> b and b -> a."""
         m, e = len(self._cols), len(a)
         ra, rb = np.r_[a, b], np.r_[b, a]                       # both directions
         order = np.argsort(ra, kind="stable")
@@ -181,6 +182,7 @@ class SearchGraph:
         self._build()
         j = np.arange(int(self.counts.max()))
         self._pos = np.where(j < self.counts[:, None], self.indptr[:-2, None] + j, -1)
+        return pos[:e], pos[e:]
 
     def add_shortcut(self, target: int, weight: float) -> None:
         """An edge of ``weight`` from the source to ``target``."""
@@ -208,6 +210,19 @@ class SearchGraph:
         vertices reached by a shortcut have predecessor N (see :meth:`path`)."""
         d, p = dijkstra(self.matrix, directed=True, indices=self.n, return_predecessors=True)
         return d[:-1], p[:-1]
+
+    def search_from(self, vertices: np.ndarray, dist: np.ndarray, cut: np.ndarray):
+        """Dijkstra from ``vertices`` at distances ``dist`` instead of from the source, the
+        entries at CSR positions ``cut`` left out."""
+        saved, self.data[cut] = self.data[cut].copy(), np.inf
+        from_s = self.from_s.copy()
+        self.from_s[:] = np.inf
+        self.from_s[vertices] = dist
+        try:
+            return self.search()
+        finally:
+            self.from_s[:] = from_s
+            self.data[cut] = saved
 
     def path(self, pred: np.ndarray, target: int) -> np.ndarray:
         """Vertices of the shortest path from the source to ``target`` (``pred`` of
