@@ -5,6 +5,5 @@ cd "$(dirname "${BASH_SOURCE[0]}")"
 scripts/setup.sh
 # No display on servers/CI: pyrender renders offscreen through EGL unless told otherwise.
 export PYOPENGL_PLATFORM="${PYOPENGL_PLATFORM:-egl}"
-# The main job is: exec .venv/bin/python -m app "$@"
-# until the app issue lands: the tracker demo
-exec .venv/bin/python -m tracker demo "$@"
+# The main job: the water-oscillator instrument in the browser (python -m app --help).
+exec .venv/bin/python -m app "$@"

@@ -77,7 +77,7 @@ class WaterConfig:
     size: float = 1.0
     #: wave speed (m/s) and damping rate (1/s)
     wave_speed: float = 0.45
-    damping: float = 0.9
+    damping: float = 0.6
     #: extra damping near the rim (1/s) over this share of the pool, so waves fade, not bounce
     rim_damping: float = 6.0
     rim_width: float = 0.08
@@ -86,15 +86,15 @@ class WaterConfig:
     #: longest time advanced in one call (s); longer frame gaps are dropped, not simulated
     max_step_s: float = 0.25
     #: a note of velocity 1 raises the surface this much, in a bump of this radius (m)
-    strike_height: float = 0.06
-    strike_radius: float = 0.035
+    strike_height: float = 0.1
+    strike_radius: float = 0.05
     #: the oscillators sit on an arc of this radius (centred at (0, arc_center_y)), bulging
     #: toward -y
     arc_radius: float = 0.36
     arc_center_y: float = 0.2
     arc_span_deg: float = 120.0
     #: an oscillator's glow after a strike fades with this time constant (s)
-    glow_decay_s: float = 0.35
+    glow_decay_s: float = 0.8
 
 
 @dataclass(frozen=True)

@@ -186,9 +186,9 @@ def _table(report: dict) -> str:
         for name, e in list(report["performances"].items()) + [("all", {kind: report[kind]})]:
             s = e[kind]
             label = "real tracker" if kind == "tracker" else "ground truth"
+            delay = "-" if s["median_delay_ms"] != s["median_delay_ms"] else f"{s['median_delay_ms']:.0f} ms"
             rows.append(f"| {label} | {name} | {s['events']} | {s['notes']} | "
-                        f"{100 * s['precision']:.1f} % | {100 * s['recall']:.1f} % | "
-                        f"{s['median_delay_ms']:.0f} ms |")
+                        f"{100 * s['precision']:.1f} % | {100 * s['recall']:.1f} % | {delay} |")
     return "\n".join(rows)
 
 

@@ -145,10 +145,13 @@ class Instrument:
         self.water.step(dt)
 
     def stop(self, timeout: float = 5.0) -> None:
+        """Stop playing; the source and tracker are closed by the playing thread (their OpenGL
+        contexts belong to it)."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout)
-        self._close_source()
+        else:
+            self._close_source()
         if self.recorder is not None:
             self.recorder.close()
         if self.local_sound is not None:
@@ -167,7 +170,7 @@ class Instrument:
                 try:
                     close()
                 except Exception as e:  # noqa: BLE001 - closing must not stop the instrument
-                    log.debug("closing %s: %s", obj, e)
+                    log.debug("closing %s: %s: %s", type(obj).__name__, type(e).__name__, e)
         self._tracker = self._source = None
 
     def _switch(self) -> None:
@@ -203,6 +206,12 @@ class Instrument:
             self._stop.wait(due - now)
 
     def _run(self) -> None:
+        try:
+            self._play()
+        finally:
+            self._close_source()
+
+    def _play(self) -> None:
         while not self._stop.is_set():
             if self._pending is not None:
                 self._switch()
@@ -224,8 +233,9 @@ class Instrument:
                 continue
             if not src.realtime:
                 self._wait_for(frame.t)
-            if src.intrinsics != getattr(self._tracker, "K", src.intrinsics):
-                self._tracker = self._factory(src.intrinsics, src.hand)    # camera resized
+            if src.intrinsics != getattr(self._tracker, "K", src.intrinsics):   # camera resized
+                getattr(self._tracker, "close", lambda: None)()
+                self._tracker = self._factory(src.intrinsics, src.hand)
             self._process(src, frame)
 
     def _process(self, src: Source, frame) -> None:

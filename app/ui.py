@@ -32,7 +32,7 @@ WATER = (28, 96, 178)
 #: the pool: its centre in the camera frame, its side (m) and the height exaggeration
 POOL_CENTER = np.array([0.0, -0.2, -0.55])
 POOL_SIDE = 0.5
-HEIGHT_GAIN = 1.5
+HEIGHT_GAIN = 3.0
 #: local pool (x, y, height) -> camera frame: x -> x, y -> -z (away from the camera), h -> y
 POOL_WXYZ = (math.cos(-math.pi / 4), math.sin(-math.pi / 4), 0.0, 0.0)
 POOL_R = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
@@ -183,7 +183,7 @@ class InstrumentUI:
                 glow = float(inst.water.glow[i])
                 base, lit = np.array(self._dim(i), float), np.array(FINGER_COLORS[i], float)
                 h.color = tuple(int(v) for v in base + glow * (np.minimum(lit * 1.25, 255) - base))
-                h.scale = 1.0 + 0.8 * glow
+                h.scale = 1.0 + 1.2 * glow
             if snap.frames != self._last_frames:
                 self._last_frames = snap.frames
                 self._update_hand(snap)

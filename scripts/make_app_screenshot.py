@@ -29,6 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(ROOT / "docs" / "app.png"))
     parser.add_argument("--notes", type=int, default=4, help="notes to wait for before the shot")
+    parser.add_argument("--burst", type=int, default=1, help="several shots, 0.25 s apart (out_K.png)")
     args = parser.parse_args(argv)
     from playwright.sync_api import sync_playwright
 
@@ -59,8 +60,9 @@ def main(argv: list[str] | None = None) -> int:
             last = seq()
             while seq() == last:                    # shoot just after a fresh note
                 time.sleep(0.05)
-            time.sleep(0.35)
-            page.screenshot(path=args.out)
+            for k in range(args.burst):
+                page.screenshot(path=args.out if args.burst == 1 else args.out.replace(".png", f"_{k}.png"))
+                time.sleep(0.25)
             browser.close()
     finally:
         proc.send_signal(signal.SIGTERM)
