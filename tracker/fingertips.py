@@ -138,10 +138,17 @@ def _nearest_pairs(g, comp: np.ndarray, main: np.ndarray):
     """For every connected component but ``main``, its vertex nearest in 3D to a vertex of
     ``main``, that vertex and their distance: arrays (other, main, distance)."""
     points = g.points
-    tree = cKDTree(points[main], balanced_tree=False, compact_nodes=False)
     main_ids = np.flatnonzero(main)
     other_ids = np.flatnonzero(~main)
     oc = comp[~main]
+    if len(other_ids) * len(main_ids) <= 50_000:         # a few stray pixels: all pairs
+        D = cdist(points[other_ids], points[main_ids])
+        idx = D.argmin(1)
+        d = D[np.arange(len(other_ids)), idx]
+        order = np.lexsort((d, oc))
+        first = order[np.r_[True, oc[order][1:] != oc[order][:-1]]]
+        return other_ids[first], main_ids[idx[first]], d[first]
+    tree = cKDTree(points[main], balanced_tree=False, compact_nodes=False)
     # nearest main vertex of every other vertex; a search bounded by r is much faster, and
     # exact for a component with a vertex closer than r (its nearest pair); the others are
     # searched again with a larger bound
@@ -210,7 +217,8 @@ class FingertipDetector:
             g.pixels = g.pixels * s
         lab = labels[g.pixels[:, 0], g.pixels[:, 1]].astype(np.int64)
         # beta: 1 inside a part, beta_across between two (cells without an edge stay inf)
-        w8 = np.where(lab[:, None] == lab[g.neighbours], g.lengths8, cfg.beta_across * g.lengths8)
+        w8 = np.where(lab.take(g.neighbours) == lab[:, None], g.lengths8,
+                      cfg.beta_across * g.lengths8)
         src = g.nearest_vertex(det.palm_px)
         graph = SearchGraph(g.neighbours, w8, src)
         first = graph.search()

@@ -136,7 +136,7 @@ class SearchGraph:
         self.n, self.source = n, source
         valid = neighbours >= 0
         cells = np.cumsum(valid.ravel(), dtype=np.int32) - 1   # CSR position of each cell
-        self.counts = valid.sum(1)
+        self.counts = np.diff(np.r_[-1, cells[C - 1::C]])       # edges per vertex
         self._cols = neighbours[valid]
         self._data = weights[valid]
         # the reverse entry of the edge at (v, k) is at (neighbour, C - 1 - k)
@@ -172,12 +172,15 @@ class SearchGraph:
         ra, rb = np.r_[a, b], np.r_[b, a]                       # both directions
         order = np.argsort(ra, kind="stable")
         ins = np.cumsum(self.counts)[ra[order]]                 # at the end of each row
+        # new positions: of the old entries, and of the new ones (in ``order``)
         new_pos = np.arange(m) + np.cumsum(np.bincount(ins, minlength=m + 1))[:m]
-        pos = np.empty(2 * e, np.int64)                          # where the new entries go
+        pos = np.empty(2 * e, np.int64)
         pos[order] = ins + np.arange(2 * e)
-        self._cols = np.insert(self._cols, ins, rb[order])
-        self._data = np.insert(self._data, ins, np.r_[w, w][order])
-        self._reverse = np.insert(new_pos[self._reverse], ins, pos[(order + e) % (2 * e)])
+        cols, data, rev = np.empty(m + 2 * e, np.int32), np.empty(m + 2 * e), np.empty(m + 2 * e, np.int64)
+        cols[new_pos], cols[pos] = self._cols, rb
+        data[new_pos], data[pos] = self._data, np.r_[w, w]
+        rev[new_pos], rev[pos] = new_pos[self._reverse], np.r_[pos[e:], pos[:e]]
+        self._cols, self._data, self._reverse = cols, data, rev
         self.counts = self.counts + np.bincount(ra, minlength=self.n)
         self._build()
         j = np.arange(int(self.counts.max()))
