@@ -137,6 +137,9 @@ class PoseConfig:
     #: fewest palm points for the PCA of v_n, and middle-finger pixels for v_t^-
     min_palm_points: int = 30
     min_middle_pixels: int = 15
+    #: palm plane refitted without the points farther than this from it (m; 0 = the paper's
+    #: plain PCA)
+    palm_plane_trim_m: float = 0.0
     #: CCD: sweeps over the three free angles of each chain; each 1D step tries these offsets
     #: (degrees, both signs) from the current value and keeps the best
     ccd_sweeps: int = 3
