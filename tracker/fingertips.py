@@ -329,16 +329,21 @@ class FingertipDetector:
             return clusters, {}
         idx = [i for i, _, _ in named]
         k = len(idx)
+        clusters[idx] = np.arange(k)
         if cluster and k > 1:
             P = np.stack([cands[i].labels for i in idx])
-            H = directed_hausdorff_matrix([cands[i].path for i in idx], g.points)
             KL = kl_divergence(P[:, None, :], P[None, :, :])              # KL[a, b] = D_KL(a || b)
-            # eq. (7), symmetrized for the medoids; D_H as in hausdorff(): the smaller direction
-            D = 0.5 * (KL + KL.T) + cfg.hausdorff_weight * np.minimum(H, H.T)
-            np.fill_diagonal(D, 0.0)
-            clusters[idx] = k_medoids(D, min(len(FINGERS), k))
-        else:
-            clusters[idx] = np.arange(k)
+            KL = 0.5 * (KL + KL.T)
+            np.fill_diagonal(KL, 1.0)
+            # at most five candidates, no two at distance 0: five clusters put each in its own
+            # (the medoids would be all of them), whatever the Hausdorff distances
+            if k > len(FINGERS) or not (KL > 0).all():
+                H = directed_hausdorff_matrix([cands[i].path for i in idx], g.points)
+                # eq. (7), symmetrized for the medoids; D_H as in hausdorff(): the smaller
+                # direction
+                D = KL + cfg.hausdorff_weight * np.minimum(H, H.T)
+                np.fill_diagonal(D, 0.0)
+                clusters[idx] = k_medoids(D, min(len(FINGERS), k))
         tips: dict[str, Fingertip] = {}
         info = {i: (name, share) for i, name, share in named}
         for cl in np.unique(clusters[idx]):
