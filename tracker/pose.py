@@ -374,9 +374,11 @@ class PoseEstimator:
             # beyond the paper: a curled finger's knuckle can pass for its tip. Fit the finger
             # without its tip too; when what is seen of the finger (its points, free space)
             # fits clearly better without it, the tip is not believed.
-            alt = descend(free0, np.zeros(5, bool))
             none = np.zeros(5, bool)
             c_tip = cost(free[:, None], none)[:, 0]
+            doubt &= c_tip > cfg.tip_doubt          # else no fit without the tip can beat it
+        if cfg.tip_doubt > 0 and depth_mm is not None and doubt.any():
+            alt = descend(free0, none)
             c_alt = cost(alt[:, None], none)[:, 0]
             drop = doubt & (c_tip > c_alt + cfg.tip_doubt)
             free = np.where(drop[:, None], alt, free)
