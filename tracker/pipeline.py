@@ -179,9 +179,12 @@ class Tracker:
         for k, dt in zip(STAGES[1:], (t2 - t1, t3 - t2, t4 - t3)):
             timing[k] = timing.get(k, 0.0) + dt * 1e3
         model_tips = self.model.forward(res.pose).fingertips
+        # a tip the pose stage did not believe (a curled finger's knuckle) is not reported
+        kept = {f for f in FINGERS if f in tips.tips and res.fitted[f] == "tip"}
         return HandState(
-            frame=0, t=0.0, hand_found=True, pose=res.pose, fingertips=positions,
-            fingertips_px={f: (tips.tips[f].pixel if f in tips.tips else None) for f in FINGERS},
+            frame=0, t=0.0, hand_found=True, pose=res.pose,
+            fingertips={f: (positions[f] if f in kept else None) for f in FINGERS},
+            fingertips_px={f: (tips.tips[f].pixel if f in kept else None) for f in FINGERS},
             model_fingertips={f: model_tips[i] for i, f in enumerate(FINGERS)},
             labels=labels, points=det.points, detection=det, tips=tips)
 
