@@ -134,13 +134,13 @@ def k_medoids(D: np.ndarray, k: int, iterations: int = 20) -> np.ndarray:
     return np.argmin(D[:, medoids], axis=1)
 
 
-def _nearest_pairs(g, comp: np.ndarray, main: np.ndarray):
-    """For every connected component but ``main``, its vertex nearest in 3D to a vertex of
-    ``main``, that vertex and their distance: arrays (other, main, distance)."""
+def _nearest_pairs(g, comp: np.ndarray, main: np.ndarray, other: np.ndarray):
+    """For every connected component of ``other`` vertices, its vertex nearest in 3D to a
+    vertex of ``main``, that vertex and their distance: arrays (other, main, distance)."""
     points = g.points
     main_ids = np.flatnonzero(main)
-    other_ids = np.flatnonzero(~main)
-    oc = comp[~main]
+    other_ids = np.flatnonzero(other)
+    oc = comp[other_ids]
     if len(other_ids) * len(main_ids) <= 50_000:         # a few stray pixels: all pairs
         D = cdist(points[other_ids], points[main_ids])
         idx = D.argmin(1)
@@ -222,8 +222,13 @@ class FingertipDetector:
         src = g.nearest_vertex(det.palm_px)
         graph = SearchGraph(g.neighbours, w8, src)
         first = graph.search()
-        if not np.isfinite(first[0]).all():
-            first = self._connect(g, graph, *first)
+        reached = np.isfinite(first[0])
+        if not reached.all():
+            # beyond the paper: a pixel with no 8-neighbour within tau (depth noise, or a bit
+            # of wrist the forearm cut left) is left out, not joined
+            join = ~reached & (graph.counts > 0)
+            if join.any():
+                first = self._connect(g, graph, join, *first)
         t1 = time.perf_counter()
         cands = self._candidates(graph, first, g.points, lab, reweight)
         t2 = time.perf_counter()
@@ -235,15 +240,15 @@ class FingertipDetector:
 
     # ---- graph connectivity
     @staticmethod
-    def _connect(g, graph: SearchGraph, dist: np.ndarray, pred: np.ndarray):
-        """Join every connected component of ``graph`` to the palm centre's by their nearest
-        vertices; ``dist``, ``pred``: the search from the palm centre before, which reached
-        its component only; returns them for the joined graph."""
+    def _connect(g, graph: SearchGraph, join: np.ndarray, dist: np.ndarray, pred: np.ndarray):
+        """Join the connected components of ``graph`` made of ``join`` vertices to the palm
+        centre's by their nearest vertices; ``dist``, ``pred``: the search from the palm
+        centre before, which reached its component only; returns them for the joined graph."""
         # on the symmetric matrix, strong components are the connected components (the
         # super-source is one of its own)
         _, comp = connected_components(graph.matrix, directed=True, connection="strong")
         main = np.isfinite(dist)
-        other, a, w = _nearest_pairs(g, comp[:-1], main)
+        other, a, w = _nearest_pairs(g, comp[:-1], main, join)
         entries = graph.add_edges(other, a, w + 1e-6)
         # the joined components from their one edge in: the rest keeps its distances
         d, p = graph.search_from(other, dist[a] + graph.data[entries[1]], cut=entries[0])
