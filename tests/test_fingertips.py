@@ -85,3 +85,102 @@ def test_two_fingers_touching_side_by_side(K):
         assert f in res.tips and np.linalg.norm(res.tips[f].position - truth[k]) < 0.01, f
     plain = ftd.detect(d, labels, reweight=False)
     assert "index" not in plain.tips or np.linalg.norm(plain.tips["index"].position - truth[1]) > 0.02
+
+
+def _grid_graph(rng, shape=(12, 14), hole=0.15):
+    """A random point cloud on a pixel grid with holes and depth steps, as a PixelGraph."""
+    from tracker.graph import point_graph
+
+    v, u = np.nonzero(rng.random(shape) > hole)
+    pts = np.stack([u * 0.002, v * 0.002, 0.5 + 0.004 * rng.standard_normal(len(u))], 1)
+    return point_graph(np.stack([v, u], 1), pts, shape, 0.006)
+
+
+def test_point_graph_edges():
+    """Every 8-neighbour pair closer than tau once, with its 3D length; the table holds each
+    edge both ways."""
+    from tracker.graph import OFFSETS_8
+
+    g = _grid_graph(np.random.default_rng(0))
+    pairs = set()
+    for a, b in zip(g.i, g.j):
+        pairs.add((min(a, b), max(a, b)))
+    expect = set()
+    where = {tuple(p): k for k, p in enumerate(g.pixels)}
+    for a, (v, u) in enumerate(g.pixels):
+        for dv, du in OFFSETS_8:
+            b = where.get((v + dv, u + du))
+            if b is not None and np.linalg.norm(g.points[a] - g.points[b]) + 1e-6 < 0.006:
+                expect.add((min(a, b), max(a, b)))
+    assert pairs == expect and len(pairs) == len(g.i)
+    assert np.allclose(g.length, np.linalg.norm(g.points[g.i] - g.points[g.j], axis=1) + 1e-6)
+    nb, L = g.neighbours, g.lengths8
+    for k in range(8):
+        ok = nb[:, k] >= 0
+        assert np.array_equal(nb[nb[ok, k], 7 - k], np.flatnonzero(ok))
+        assert np.allclose(L[nb[ok, k], 7 - k], L[ok, k])
+
+
+def test_search_graph_matches_dijkstra():
+    """The in-place reweighted search graph gives scipy's undirected Dijkstra distances on the
+    same weights, with shortcuts and added edges."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+    from tracker.graph import SearchGraph
+
+    rng = np.random.default_rng(1)
+    g = _grid_graph(rng)
+    n = len(g.pixels)
+    w8 = g.lengths8 * np.where(rng.random(g.lengths8.shape) < 0.2, 10.0, 1.0)
+    w8 = np.minimum(w8, w8[np.maximum(g.neighbours, 0), 7 - np.arange(8)])   # symmetric
+    src = n // 2
+    sg = SearchGraph(g.neighbours, w8, src)
+    extra = (np.array([0, 5]), np.array([n - 1, n - 7]), np.array([0.01, 0.02]))
+    sg.add_edges(*extra)
+    I, J, W = [], [], []
+    for k in range(8):
+        ok = g.neighbours[:, k] >= 0
+        I += list(np.flatnonzero(ok)); J += list(g.neighbours[ok, k]); W += list(w8[ok, k])
+    I, J, W = np.r_[I, extra[0], extra[1]], np.r_[J, extra[1], extra[0]], np.r_[W, extra[2], extra[2]]
+    shortcuts = {}
+    for it in range(4):
+        d, pred = sg.search()
+        m = sp.coo_matrix((W, (I, J)), shape=(n + 1, n + 1)).tolil()
+        for t, w in shortcuts.items():
+            m[n, t] = w
+        m[n, src] = 1e-12
+        ref = dijkstra(m.tocsr(), directed=True, indices=n)[:-1]
+        finite = np.isfinite(ref)
+        assert np.array_equal(finite, np.isfinite(d)) and np.allclose(d[finite], ref[finite])
+        c = int(np.argmax(np.where(np.isfinite(d), d, -1)))
+        path = sg.path(pred, c)
+        assert path[0] == src and path[-1] == c
+        sg.add_shortcut(c, 0.6 * d[c])
+        shortcuts[c] = min(shortcuts.get(c, np.inf), 0.6 * d[c])
+        fs = np.ones(n)
+        fs[path] = np.linspace(1.0, 0.3, len(path))
+        sg.scale_incident(fs, path)
+        W = W * np.minimum(fs[I], fs[J])
+
+
+def test_passes_stop_once_every_finger_is_named(K):
+    """K >= min_passes, and no more passes once the five fingers have a named candidate."""
+    from tracker.config import FingertipConfig
+
+    model = HandModel()
+    poses = sequence_poses("abduction")
+    with Renderer(K, model, background_mm=BACKGROUND_MM) as r:
+        det = HandDetector(K)
+        for p in poses[:4]:
+            d = det.detect(r.render(p, with_points=False).depth_mm)
+    parser = HandParser(K, model)
+    labels = parser.parse(d, poses[2], "paper").labels
+    parser.close()
+    res = FingertipDetector(FingertipConfig(min_passes=5, passes=10)).detect(d, labels)
+    names = [c.finger for c in res.candidates]
+    assert 5 <= len(names) <= 10
+    if len(names) < 10:
+        assert len(set(names) - {None}) == 5 and len(set(names[:-1]) - {None}) < 5
+    fixed = FingertipDetector(FingertipConfig(min_passes=10, passes=10)).detect(d, labels)
+    assert len(fixed.candidates) == 10
+    assert [c.vertex for c in fixed.candidates[:len(names)]] == [c.vertex for c in res.candidates]

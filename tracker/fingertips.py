@@ -10,6 +10,12 @@ the next extremum lies on another finger. The K >= 5 candidates are clustered by
 the metric of eq. (7), the KL divergence of the part labels along their paths plus the
 Hausdorff distance of the paths; each cluster's farthest candidate is a fingertip, named by the
 label that dominates its path.
+
+Implementation: the graph is one CSR matrix per frame (graph.SearchGraph) whose weights are
+reweighted in place; every search starts from a super-source with an edge of weight 0 to the
+palm centre and one per shortcut. The passes stop after min_passes (K >= 5) once each finger has
+a named candidate, at most ``passes``. With at most five named candidates (none at distance 0)
+the five clusters are the candidates themselves, so the Hausdorff distances are skipped.
 """
 
 from __future__ import annotations
@@ -18,8 +24,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 

@@ -8,8 +8,6 @@ in place between Dijkstra searches (the path reweighting of section 7).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
@@ -23,9 +21,8 @@ class PixelGraph:
     """Edges between hand pixels ``pixels`` (N, 2; row, column) with their 3D lengths.
 
     ``neighbours[v, k]`` is the vertex at offset ``OFFSETS_8[k]`` from ``v`` when an edge
-    joins them (-1 otherwise), of 3D length ``lengths8[v, k]`` (inf otherwise);
-    ``pixel_neighbours`` is the same without the tau cut; ``i``, ``j``, ``length`` list each
-    edge once (computed when first asked for).
+    joins them (-1 otherwise), of 3D length ``lengths8[v, k]`` (inf otherwise); ``i``, ``j``,
+    ``length`` list each edge once (computed when first asked for).
     """
 
     def __init__(self, pixels: np.ndarray, points: np.ndarray, index: np.ndarray,
@@ -35,7 +32,6 @@ class PixelGraph:
         self.index = index          # (H, W) vertex id of each pixel, -1 elsewhere
         self.neighbours = neighbours
         self.lengths8 = lengths8
-        self.pixel_neighbours = neighbours
         self._edges = None
 
     def _edge_list(self):
@@ -107,13 +103,10 @@ def point_graph(pixels: np.ndarray, points: np.ndarray, shape, tau: float) -> Pi
     L[:n, 4:] = L.ravel().take(nb[:, 4:] * 8 + (3 - np.arange(4)))
     L = L[:n]
     keep = (L < tau) & ~none
-    g = PixelGraph(pixels=np.asarray(pixels), points=np.asarray(points, np.float64),
-                   index=index.reshape(H + 2, Wp)[1:-1, 1:-1],
-                   neighbours=np.where(keep, nb, -1).astype(np.int32),
-                   lengths8=np.where(keep, L, np.inf))
-    nb[none] = -1
-    g.pixel_neighbours = nb                               # with the edges longer than tau
-    return g
+    return PixelGraph(pixels=np.asarray(pixels), points=np.asarray(points, np.float64),
+                      index=index.reshape(H + 2, Wp)[1:-1, 1:-1],
+                      neighbours=np.where(keep, nb, -1).astype(np.int32),
+                      lengths8=np.where(keep, L, np.inf))
 
 
 def _flat_offsets(row_length: int) -> np.ndarray:
