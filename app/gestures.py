@@ -3,11 +3,11 @@
 Each frame, every fingertip is expressed in the hand's own frame (palm centre and rotation of
 the fitted pose), so moving or turning the whole hand moves nothing there. A finger's flexion
 coordinate ``s`` is its fingertip's position along the direction the tip travels when the finger
-curls (from the hand model). A note fires when ``s`` rose by ``threshold / sensitivity`` within
-``window_s`` while no other armed finger flexed comparably (a grasp is not a note). The finger
-then stays silent until it has come back part of the way (re-armed on extension). The note's
-velocity comes from the closing speed. Guards against tracking errors are described in
-:class:`GestureRecognizer`.
+curls (from the hand model), 0 when straight. A note fires when ``s`` rose by
+``threshold / sensitivity`` within ``window_s``, fast enough, while the other fingertips stayed
+still (a grasp is not a note). The finger then stays silent until it has come back part of the
+way (re-armed on extension). The note's velocity comes from the closing speed. Guards against
+tracking errors are described in :class:`GestureRecognizer`.
 
 Fingertips come from the tracker's :class:`HandState`: the detected tip when there is one,
 else the fitted model's tip (a strongly curled finger's tip is not detected, but the model's
@@ -165,7 +165,7 @@ class GestureRecognizer:
 
     Notes
     -----
-    Tracking is not perfect, and three guards keep its errors from playing notes:
+    Tracking is not perfect, and five guards keep its errors from playing notes:
 
     - a flexion must start from an extended finger (``start_open_m`` from straight): the
       tracking of a bent finger jitters, and it is re-armed only by extending it anyway;
