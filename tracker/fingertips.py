@@ -206,12 +206,14 @@ class FingertipDetector:
         s = max(1, int(cfg.grid_step))
         # F_V is the hand: the bit of wrist the parser labels forearm is left out (the paper's
         # detection cuts the forearm off; its parts are palm and fingers only)
-        hand = labels[det.pixels[:, 0], det.pixels[:, 1]] != LABELS["forearm"]
+        lab = labels[det.pixels[:, 0], det.pixels[:, 1]].astype(np.int64)
+        hand = lab != LABELS["forearm"]
         if not hand.any():
             hand[:] = True
         if s == 1:
             g = point_graph(det.pixels[hand], det.points[hand], det.mask.shape,
                             cfg.tau_m * self.scale)
+            lab = lab[hand]
         else:
             v, u = det.pixels[hand].T
             pts_img = np.zeros(det.mask.shape + (3,))
@@ -220,7 +222,7 @@ class FingertipDetector:
             mask[v, u] = True
             g = pixel_graph(mask[::s, ::s], pts_img[::s, ::s], cfg.tau_m * self.scale * s)
             g.pixels = g.pixels * s
-        lab = labels[g.pixels[:, 0], g.pixels[:, 1]].astype(np.int64)
+            lab = labels[g.pixels[:, 0], g.pixels[:, 1]].astype(np.int64)
         # beta: 1 inside a part, beta_across between two (cells without an edge stay inf)
         w8 = np.where(lab.take(g.neighbours) == lab[:, None], g.lengths8,
                       cfg.beta_across * g.lengths8)

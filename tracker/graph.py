@@ -223,9 +223,11 @@ class SearchGraph:
     def path(self, pred: np.ndarray, target: int) -> np.ndarray:
         """Vertices of the shortest path from the source to ``target`` (``pred`` of
         :meth:`search`)."""
+        pred = memoryview(pred)                 # Python ints, fast one at a time
+        n = self.n
         path = [target]
         p = pred[target]
-        while 0 <= p < self.n:
+        while 0 <= p < n:
             path.append(p)
             p = pred[p]
         if path[-1] != self.source:                              # reached by a shortcut
