@@ -224,11 +224,9 @@ def _bounded(fn: Callable, timeout: float, what: str):
     return box.get("value")
 
 
-def find_cameras(timeout: float = 3.0) -> list:
-    """depthai DeviceInfo of every attached OAK device, found within ``timeout`` seconds.
-
-    Returns [] when depthai is missing, the search fails, or it does not finish in time.
-    """
+def search_cameras(timeout: float = 3.0) -> tuple[list, str]:
+    """depthai DeviceInfo of every attached OAK device, found within ``timeout`` seconds, and
+    why there is none when the list is empty (depthai missing, the search failed or timed out)."""
     os.environ.setdefault("DEPTHAI_LEVEL", "error")   # no USB-protocol warnings at import
 
     def search():
@@ -237,10 +235,15 @@ def find_cameras(timeout: float = 3.0) -> list:
         return list(dai.Device.getAllAvailableDevices())
 
     try:
-        return _bounded(search, timeout, "OAK-D device search")
+        devices = _bounded(search, timeout, "the device search")
     except SourceError as e:
-        log.debug("%s", e)
-        return []
+        return [], str(e)
+    return devices, "" if devices else "no device attached"
+
+
+def find_cameras(timeout: float = 3.0) -> list:
+    """The attached OAK devices (:func:`search_cameras` without the reason)."""
+    return search_cameras(timeout)[0]
 
 
 class CameraSource(Source):
@@ -290,9 +293,9 @@ class CameraSource(Source):
 
     @classmethod
     def open(cls, config: SourceConfig = SourceConfig(), hand: str = "right") -> "CameraSource":
-        devices = find_cameras(config.camera_search_s)
+        devices, why = search_cameras(config.camera_search_s)
         if not devices:
-            raise SourceError(f"no OAK-D camera found (searched for {config.camera_search_s:g} s)")
+            raise SourceError(f"no OAK-D camera found ({why})")
         return cls(devices[0], config, hand)
 
     def _intrinsics_for(self, w: int, h: int) -> Intrinsics:

@@ -180,7 +180,7 @@ def test_no_camera_search_is_bounded(monkeypatch):
     t0 = time.monotonic()
     assert find_cameras(0.5) == []
     assert time.monotonic() - t0 < 1.5
-    with pytest.raises(SourceError, match="no OAK-D camera found"):
+    with pytest.raises(SourceError, match=r"no OAK-D camera found \(the device search did not finish"):
         open_source("camera", config=SourceConfig(camera_search_s=0.5))
 
 
@@ -353,7 +353,7 @@ def test_an_unavailable_source_keeps_the_current_one(tmp_path):
     rec = write_recording(tmp_path / "r", n=3)
 
     def opener(spec):
-        raise SourceError("no OAK-D camera found (searched for 3 s)")
+        raise SourceError("no OAK-D camera found (no device attached)")
 
     inst = Instrument(AppConfig(), opener, tracker_factory=lambda K, hand: FakeTracker(K, hand))
     inst.start(RecordingSource(rec, loop=True))
@@ -434,5 +434,5 @@ def test_cli_errors_are_one_line(tmp_path):
 
 def test_no_camera_attached_is_a_one_line_error_in_bounded_time():
     t0 = time.monotonic()
-    one_line_error(run_app("--source", "camera"), "no OAK-D camera found")
+    one_line_error(run_app("--source", "camera"), "no OAK-D camera found (no device attached)")
     assert time.monotonic() - t0 < 20
