@@ -198,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         description="Gesture benchmark: scripted performances through the real tracker.")
     sub = parser.add_subparsers(dest="command", required=True)
     b = sub.add_parser("bench", help="render, track and recognize the scripted performances "
-                                     "(about 4 minutes on 2 cores)")
+                                     "(2 to 4 minutes on 2 cores)")
     b.add_argument("--json", metavar="FILE", help="also write the full report as JSON")
     b.add_argument("--truth-only", action="store_true",
                    help="only the ground-truth fingertips (seconds; no tracker)")
