@@ -113,6 +113,8 @@ class Tracker:
         self.detector.reset()
 
     def close(self) -> None:
+        """Release the parser's renderer. Call it from the thread that made the tracker: its
+        OpenGL context belongs to that thread."""
         self.parser.close()
 
     def __enter__(self) -> "Tracker":
