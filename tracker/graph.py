@@ -136,7 +136,6 @@ class SearchGraph:
         self._reverse = cells.take((neighbours * C + (C - 1 - np.arange(C)))[valid])
         # CSR positions of the edges leaving each vertex, -1 for none (a table as neighbours)
         self._pos = np.where(valid, cells.reshape(n, C), -1)
-        self._inside = np.zeros(n, bool)
         self._build()
 
     def _build(self) -> None:
@@ -191,15 +190,12 @@ class SearchGraph:
         pos = self._pos[vertices]
         valid = pos >= 0
         idx = pos[valid]
-        ends = self.indices[idx]
-        f = np.minimum(np.broadcast_to(factor[vertices][:, None], pos.shape)[valid], factor[ends])
-        self.data[idx] *= f
-        # the same edges the other way, where the other end is not in ``vertices``
-        inside = self._inside
-        inside[vertices] = True
-        out = ~inside[ends]
-        inside[vertices] = False
-        self.data[self._reverse[idx[out]]] *= f[out]
+        f = np.minimum(np.broadcast_to(factor[vertices][:, None], pos.shape)[valid],
+                       factor[self.indices[idx]])
+        # with the reverse entries: an edge between two of ``vertices`` is then listed twice,
+        # with the same product both times (the assignment reads before it writes)
+        both = np.concatenate((idx, self._reverse[idx]))
+        self.data[both] = self.data[both] * np.concatenate((f, f))
 
     def search(self):
         """Dijkstra from the source: distances (N,) and predecessors (N,); the source and the
