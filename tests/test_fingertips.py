@@ -141,7 +141,8 @@ def test_search_graph_matches_dijkstra():
     for k in range(8):
         ok = g.neighbours[:, k] >= 0
         I += list(np.flatnonzero(ok)); J += list(g.neighbours[ok, k]); W += list(w8[ok, k])
-    I, J, W = np.r_[I, extra[0], extra[1]], np.r_[J, extra[1], extra[0]], np.r_[W, extra[2], extra[2]]
+    a, b, w = extra
+    I, J, W = np.r_[I, a, b], np.r_[J, b, a], np.r_[W, w, w]
     shortcuts = {}
     for it in range(4):
         d, pred = sg.search()

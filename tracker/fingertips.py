@@ -98,7 +98,8 @@ def hausdorff(a: np.ndarray, b: np.ndarray, symmetric: bool = False) -> float:
     return float(max(H[0, 1], H[1, 0]) if symmetric else min(H[0, 1], H[1, 0]))
 
 
-def directed_hausdorff_matrix(paths: list[np.ndarray], points: np.ndarray | None = None) -> np.ndarray:
+def directed_hausdorff_matrix(paths: list[np.ndarray],
+                              points: np.ndarray | None = None) -> np.ndarray:
     """H[a, b] = max over points of path a of the distance to the nearest point of path b.
 
     ``paths`` are point arrays, or vertex ids into ``points``: then each vertex shared by

@@ -133,7 +133,8 @@ class SearchGraph:
         self._cols = neighbours[valid]
         self._data = weights[valid]
         # the reverse entry of the edge at (v, k) is at (neighbour, C - 1 - k)
-        self._reverse = cells.take((neighbours * C + (C - 1 - np.arange(C)))[valid])
+        opposite = np.arange(C - 1, -1, -1, dtype=np.int32)
+        self._reverse = cells.take((neighbours * np.int32(C) + opposite)[valid])
         # CSR positions of the edges leaving each vertex, -1 for none (a table as neighbours)
         self._pos = np.where(valid, cells.reshape(n, C), -1)
         self._build()
@@ -168,7 +169,8 @@ class SearchGraph:
         new_pos = np.arange(m) + np.cumsum(np.bincount(ins, minlength=m + 1))[:m]
         pos = np.empty(2 * e, np.int64)
         pos[order] = ins + np.arange(2 * e)
-        cols, data, rev = np.empty(m + 2 * e, np.int32), np.empty(m + 2 * e), np.empty(m + 2 * e, np.int64)
+        size = m + 2 * e
+        cols, data, rev = np.empty(size, np.int32), np.empty(size), np.empty(size, np.int64)
         cols[new_pos], cols[pos] = self._cols, rb
         data[new_pos], data[pos] = self._data, np.r_[w, w]
         rev[new_pos], rev[pos] = new_pos[self._reverse], np.r_[pos[e:], pos[:e]]
