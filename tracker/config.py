@@ -193,9 +193,12 @@ class TrackerConfig:
     #: frames without a hand after which the tracker starts again from an open hand
     lost_frames: int = 2
     #: the tracker starts again when the detected palm is this far from the last pose's, or
-    #: the forearm turned by this much (a cut in the video, or frames taken far apart)
+    #: the forearm turned by this much (a cut in the video)
     restart_jump_m: float = 0.08
     restart_turn_deg: float = 40.0
+    #: ... or when more than this many seconds passed since the last tracked frame (frames
+    #: taken far apart are not a video)
+    restart_gap_s: float = 0.25
     #: parse-fingertips-pose passes on a (re)starting frame, from the open-hand guess
     init_passes: int = 2
     #: share of the last frame-to-frame change of the global pose added to the reference

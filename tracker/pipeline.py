@@ -101,6 +101,7 @@ class Tracker:
         self._pose: Pose | None = None
         self._previous: Pose | None = None
         self._lost = 0
+        self._last_t = -np.inf
 
     @property
     def hand(self) -> str:
@@ -150,13 +151,14 @@ class Tracker:
         self._lost = 0
         init = self._pose is None
         ref = self._initial_pose(det) if init else self._predicted()
-        if not init and self._jumped(det, ref):
+        if not init and (t - self._last_t > self.config.restart_gap_s or self._jumped(det, ref)):
             init, ref = True, self._initial_pose(det)
         passes = self.config.init_passes if init else 1
         for _ in range(passes):
             state = self._track(det, ref, timing, depth_mm)
             ref = state.pose
         state.frame, state.t, state.initialized = frame, t, init
+        self._last_t = t
         if s > 1:
             state.fingertips_px = {f: (None if p is None else np.asarray(p, float) * s)
                                    for f, p in state.fingertips_px.items()}
