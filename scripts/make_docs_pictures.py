@@ -122,7 +122,7 @@ def sr305_tracking_picture(out: Path) -> None:
     with Tracker(rec.intrinsics, hand="right") as tr:
         for i in range(len(rec)):
             d = rec.depth_mm(i)
-            s = tr.update(d)
+            s = tr.update(d, t=float(rec.timestamps[i]))
             img = np.ascontiguousarray(viz.depth_image(d, span_mm=350))
             for uv in truth[str(i)]["fingertips"].values():
                 u, v = (int(round(x)) for x in uv)
