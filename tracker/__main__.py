@@ -119,7 +119,6 @@ def cmd_track(args: argparse.Namespace) -> int:
 
 def cmd_eval(args: argparse.Namespace) -> int:
     import json
-    import tempfile
 
     from .evaluate import evaluate, print_metrics, read_track, track_recording
     from .io import RecordingReader
@@ -131,10 +130,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.track:
         track = read_track(args.track)
     else:
-        with tempfile.TemporaryDirectory() as tmp:
-            out = Path(tmp) / "track.jsonl"
-            track_recording(args.rec, out, hand=args.hand, progress=_progress("track"))
-            track = read_track(out)
+        track = track_recording(args.rec, None, hand=args.hand, progress=_progress("track")).lines
     res, _ = evaluate(track, truth)
     print_metrics(res, f"{args.rec}: track {args.track or '(tracked now)'} against gt.jsonl")
     if args.json:

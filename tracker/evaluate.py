@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 from dataclasses import dataclass, field
@@ -22,6 +23,7 @@ class TrackSummary:
     tracked: int                       # frames with a hand found
     skipped: list = field(default_factory=list)   # (frame, reason) of frames that could not be read
     timing_ms: dict = field(default_factory=dict)  # stage -> median ms
+    lines: list = field(default_factory=list)      # the track-output objects, when ``out`` is None
 
 
 def track_recording(rec_path: str | Path, out: str | Path | None, hand: str | None = None,
@@ -32,7 +34,7 @@ def track_recording(rec_path: str | Path, out: str | Path | None, hand: str | No
     A frame that cannot be read (truncated, wrong type, ...) is reported through ``warn`` and
     written as ``{"frame": i, "hand_found": false, "skipped": reason}``; tracking goes on.
     ``hand`` defaults to the recording's (right when unknown). ``out`` is never overwritten
-    unless ``overwrite``.
+    unless ``overwrite``; with ``out`` None the lines are kept in ``TrackSummary.lines``.
     """
     from .pipeline import Tracker
 
@@ -50,7 +52,7 @@ def track_recording(rec_path: str | Path, out: str | Path | None, hand: str | No
     summary = TrackSummary(frames=len(rec), tracked=0)
     stage_ms: dict[str, list] = {}
     with Tracker(rec.intrinsics, hand=hand, fps=rec.meta.fps, **(tracker_kw or {})) as tracker, \
-            (open(out_path, "w") if out_path else _Null()) as fh:
+            (open(out_path, "w") if out_path else contextlib.nullcontext()) as fh:
         frames = range(len(rec))
         for i in (progress(frames) if progress else frames):
             try:
@@ -67,24 +69,13 @@ def track_recording(rec_path: str | Path, out: str | Path | None, hand: str | No
                 if state.hand_found:
                     for k, v in state.timing_ms.items():
                         stage_ms.setdefault(k, []).append(v)
-            fh.write(json.dumps(line) + "\n")
-            fh.flush()
+            if fh is None:
+                summary.lines.append(line)
+            else:
+                fh.write(json.dumps(line) + "\n")
+                fh.flush()
     summary.timing_ms = {k: float(np.median(v)) for k, v in stage_ms.items()}
     return summary
-
-
-class _Null:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def write(self, s):
-        pass
-
-    def flush(self):
-        pass
 
 
 def read_track(path: str | Path) -> list[dict]:

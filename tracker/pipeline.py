@@ -162,9 +162,7 @@ class Tracker:
         if s > 1:
             state.fingertips_px = {f: (None if p is None else np.asarray(p, float) * s)
                                    for f, p in state.fingertips_px.items()}
-        self._previous, self._pose = self._pose, state.pose.copy()
-        if init:
-            self._previous = None
+        self._previous, self._pose = (None if init else self._pose), state.pose.copy()
         timing["total"] = (time.perf_counter() - t0) * 1e3
         state.timing_ms = timing
         return state
@@ -192,23 +190,27 @@ class Tracker:
             model_fingertips={f: model_tips[i] for i, f in enumerate(FINGERS)},
             labels=labels, points=det.points, detection=det, tips=tips)
 
+    def _forearm_rz(self, det: Detection) -> float | None:
+        """rz that points the fingers away from the detected forearm (None without one)."""
+        if det.forearm_dir is None:
+            return None
+        du, dv = -np.asarray(det.forearm_dir, float)           # palm -> fingers, in the image
+        lim = np.radians(self.estimator.limits_deg[2])
+        return float(np.clip(np.arctan2(-du, -dv), *lim))      # eq. (8) with y up
+
     def _initial_pose(self, det: Detection) -> Pose:
         """An open hand at the detected palm centre, fingers away from the forearm."""
-        rz = 0.0
-        if det.forearm_dir is not None:
-            du, dv = -np.asarray(det.forearm_dir, float)       # palm -> fingers, in the image
-            rz = float(np.arctan2(-du, -dv))                   # eq. (8) with y up
-        lim = np.radians(self.estimator.limits_deg[2])
-        return Pose(det.palm_center.copy(), np.array([0.0, 0.0, np.clip(rz, *lim)]), np.zeros(21))
+        rz = self._forearm_rz(det)
+        return Pose(det.palm_center.copy(), np.array([0.0, 0.0, rz or 0.0]), np.zeros(21))
 
     def _jumped(self, det: Detection, ref: Pose) -> bool:
         """The hand is far from where the last pose puts it (a cut, or frames far apart)."""
         cfg = self.config
         if np.linalg.norm(det.palm_center - ref.palm_center) > cfg.restart_jump_m:
             return True
-        if det.forearm_dir is None:
+        rz = self._forearm_rz(det)
+        if rz is None:
             return False
-        rz = self._initial_pose(det).rotation[2]
         return abs(np.angle(np.exp(1j * (rz - ref.rotation[2])))) > np.radians(cfg.restart_turn_deg)
 
     def _predicted(self) -> Pose:

@@ -7,7 +7,7 @@ then follow in closed form from v_n = R_g (0, 0, 1), clipped to eq. (1).
 
 Local pose (section 8.2): each finger is a chain with 3 free angles (the coupling of the assets
 table sets the rest); eq. (9) is solved by cyclic coordinate descent, one free angle at a time,
-each step an exact 1D search over the angle's static range. The five fingers are solved at once
+each step a 1D search over multi-scale offsets inside the angle's static limits. The five fingers are solved at once
 (the same chain structure, batched in numpy).
 
 Beyond the paper (``mode="ours"``): the chain is also fitted to the 3D points the parser labelled
@@ -118,12 +118,10 @@ class FingerChains:
         ratio = {d: (src, r) for d, src, r in t.coupling}
         self.c_abd1 = np.zeros(5)
         self.c_flex2 = np.zeros(5)
-        self.abd1 = np.full(5, -1)
         for i, s in enumerate(slots):
             if s[1][1] is not None:
                 src, r = ratio.get(s[1][1], (None, 0.0))
                 self.c_abd1[i] = r if src == s[0][1] else 0.0
-                self.abd1[i] = s[1][1]
             src, r = ratio[s[2][0]]
             assert src == s[1][0], "the distal flexion must be coupled to the middle one"
             self.c_flex2[i] = r
@@ -192,18 +190,6 @@ class FingerChains:
         return np.asarray(angles)[self.free]
 
 
-def _rot_x(a: np.ndarray) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    z, o = np.zeros_like(a), np.ones_like(a)
-    return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2)
-
-
-def _rot_z(a: np.ndarray) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    z, o = np.zeros_like(a), np.ones_like(a)
-    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
-
-
 def _segment_distance(points: np.ndarray, joints: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """Distance of points (5, N, 3) to the model phalanx surfaces, for joints (5, B, 4, 3).
 
@@ -245,6 +231,7 @@ class PoseEstimator:
         self.model = model
         self.cfg = config
         self.chains = FingerChains(model)
+        self._palm_idx = np.flatnonzero(model.skin.label == LABELS["palm"])
         self._mirror = np.array([-1.0, 1.0, 1.0]) if model.mirrored else np.ones(3)
         # eq. (1) for rx and ry; rz over the range the config allows (real hands point anywhere)
         self.limits_deg = np.array(model.table.global_limits_deg, float)
@@ -322,8 +309,7 @@ class PoseEstimator:
             S = a[:, :, :, None] + (b - a)[:, :, :, None] * seg_t[None, None, None, :, None]
             P = S.reshape(5, -1, 3) @ Rc.T + pose.palm_center
             z = -P[..., 2]
-            u = np.round(K.fx * P[..., 0] / z + K.cx).astype(int)
-            v = np.round(-K.fy * P[..., 1] / z + K.cy).astype(int)
+            u, v = np.moveaxis(np.round(project(P, K)).astype(int), -1, 0)
             inside = (u >= 0) & (u < depth_mm.shape[1]) & (v >= 0) & (v < depth_mm.shape[0])
             d_obs = np.where(inside, depth_mm[np.clip(v, 0, depth_mm.shape[0] - 1),
                                               np.clip(u, 0, depth_mm.shape[1] - 1)], 0.0)
@@ -377,12 +363,12 @@ class PoseEstimator:
             none = np.zeros(5, bool)
             c_tip = cost(free[:, None], none)[:, 0]
             doubt &= c_tip > cfg.tip_doubt          # else no fit without the tip can beat it
-        if cfg.tip_doubt > 0 and depth_mm is not None and doubt.any():
-            alt = descend(free0, none)
-            c_alt = cost(alt[:, None], none)[:, 0]
-            drop = doubt & (c_tip > c_alt + cfg.tip_doubt)
-            free = np.where(drop[:, None], alt, free)
-            has_tip = has_tip & ~drop
+            if doubt.any():
+                alt = descend(free0, none)
+                c_alt = cost(alt[:, None], none)[:, 0]
+                drop = doubt & (c_tip > c_alt + cfg.tip_doubt)
+                free = np.where(drop[:, None], alt, free)
+                has_tip = has_tip & ~drop
         fitted = {f: ("tip" if has_tip[i] else "points" if use_pts[i] else "predicted")
                   for i, f in enumerate(FINGERS)}
         return ch.angles_of(free, pose.angles), fitted
@@ -465,8 +451,6 @@ class PoseEstimator:
         """
         cfg = self.cfg
         sk = self.model.skin
-        if getattr(self, "_palm_idx", None) is None:
-            self._palm_idx = np.flatnonzero(sk.label == LABELS["palm"])
         P = palm_points
         if len(P) > cfg.palm_icp_points:
             P = P[np.linspace(0, len(P) - 1, cfg.palm_icp_points).astype(int)]
@@ -514,6 +498,3 @@ class PoseEstimator:
             d = d / max(np.linalg.norm(d), 1e-9)
             out[f] = x - cfg.tip_depth_offset_m * toward_cam + cfg.tip_along_offset_m * d
         return out
-
-    def model_fingertips_px(self, pose: Pose) -> np.ndarray:
-        return project(self.model.forward(pose).fingertips, self.K)
