@@ -10,6 +10,16 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 sys.path.insert(0, str(ROOT))
 
 
+def one_line_error(res, *words):
+    """A CLI run failed with one line on stderr (no traceback) holding every word."""
+    assert res.returncode != 0
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert "Traceback" not in res.stderr
+    for w in words:
+        assert w in lines[0], lines[0]
+
+
 @pytest.fixture(scope="session")
 def K():
     from tracker.camera import Intrinsics

@@ -4,7 +4,6 @@ import logging
 import socket
 import subprocess
 import sys
-import threading
 import time
 import wave
 from types import SimpleNamespace
@@ -24,7 +23,7 @@ from tracker.camera import Intrinsics, backproject, project
 from tracker.io import RecordingMeta, RecordingReader, RecordingWriter
 from tracker.model import FINGERS, HandModel
 
-from .conftest import ROOT
+from .conftest import ROOT, one_line_error
 
 K = Intrinsics.kinect_qvga()
 
@@ -41,15 +40,6 @@ def write_recording(path, n=5, K=K):
 def run_app(*args, timeout=60):
     return subprocess.run([sys.executable, "-m", "app", *map(str, args)], cwd=ROOT,
                           capture_output=True, text=True, timeout=timeout)
-
-
-def one_line_error(res, *words):
-    assert res.returncode != 0
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1, res.stderr
-    assert "Traceback" not in res.stderr
-    for w in words:
-        assert w in lines[0], lines[0]
 
 
 # --------------------------------------------------------------------------- water

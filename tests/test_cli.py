@@ -6,21 +6,12 @@ import sys
 import cv2
 import pytest
 
-from .conftest import ROOT, SHARED_DATA
+from .conftest import ROOT, SHARED_DATA, one_line_error
 
 
 def run(*args, timeout=120):
     return subprocess.run([sys.executable, "-m", "tracker", *map(str, args)], cwd=ROOT,
                           capture_output=True, text=True, timeout=timeout)
-
-
-def one_line_error(res, *words):
-    assert res.returncode != 0
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1, res.stderr
-    for w in words:
-        assert w in lines[0], lines[0]
-    assert "Traceback" not in res.stderr
 
 
 def test_help():
