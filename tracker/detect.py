@@ -425,6 +425,11 @@ class HandDetector:
                 y, x = v - box[0].start, u - box[1].start
                 if 0 <= y < obj.shape[0] and 0 <= x < obj.shape[1] and obj[y, x]:
                     return i
+        # the paper's "the hand is the nearest object", if it is hand-like; else the most
+        # hand-like of those nearly as near (a noisy body edge can look as fingered as a hand,
+        # so a farther rival never beats a hand-like nearest object)
+        if palms[ok[0]]["fingers"] >= self.cfg.min_fingers:
+            return ok[0]
         z_first = palms[ok[0]]["z0"]
         close = [i for i in ok if palms[i]["z0"] < z_first + self.cfg.rival_depth_mm]
         best = max(close, key=lambda i: palms[i]["fingers"])
