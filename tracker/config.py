@@ -54,6 +54,10 @@ class DetectConfig:
     peak_ratio: float = 0.6
     #: score bonus of the candidate at the Kalman prediction (scores are finger areas, 0..1)
     tracked_bonus: float = 0.3
+    #: the palm's depth: this percentile of the readings in the palm circle
+    palm_depth_percentile: float = 75.0
+    #: while tracking, other candidates must have a radius within this share of the last one
+    radius_change: float = 0.3
     #: the palm centre of the model is this far behind the palm's visible skin (m)
     palm_half_thickness_m: float = 0.013
     #: when tracking, the first search is a window this many hand radii around the prediction
@@ -128,6 +132,11 @@ class FingertipConfig:
     min_finger_share: float = 0.5
     #: geodesic distance of a stretched fingertip, for the confidence (m)
     expected_reach_m: float = 0.12
+    #: open-hand naming at a (re)start (tracker.open_hand): a fingertip is a peak of the
+    #: silhouette's geodesic distance this much above its saddle to any higher one (m); tips
+    #: within this angle of the forearm's direction are the wrist's
+    peak_prominence_m: float = 0.01
+    fan_half_angle_deg: float = 60.0
 
 
 @dataclass(frozen=True)

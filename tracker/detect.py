@@ -271,9 +271,12 @@ class HandDetector:
         is_peak = (dt >= cv2.dilate(dt, np.ones((k, k), np.uint8))) & (dt > cfg.peak_ratio * dt.max())
         for p in zip(*np.nonzero(is_peak)):
             peaks.setdefault(p, 0.0)
+        tracked = any(b > 0 for b in peaks.values())
         best, best_score = None, -1.0
         for (pv, pu), bonus in peaks.items():
             r_px = float(dt[pv, pu])
+            if tracked and bonus == 0 and abs(np.log(r_px / self._last_radius)) > np.log(1 + cfg.radius_change):
+                continue     # while tracking, a palm does not change its size from frame to frame
             dist = np.hypot(tu - pu, tv - pv)
             fingers = ((dist > 1.1 * r_px) & (dist < 4.0 * r_px)).sum() / (np.pi * r_px ** 2)
             score = min(fingers, 1.0) + bonus
@@ -285,8 +288,9 @@ class HandDetector:
         r_px = float(dt[pv, pu])
         out.update(pu=pu + ox, pv=pv + oy, r_px=r_px, local=local, fingers=float(best_fingers),
                    finger_dir=finger_dir.mean(0) if len(finger_dir) else np.zeros(2))
-        disk = self._disk(d.shape, pu, pv, 0.5 * r_px) & obj
-        z = float(np.median(d[disk])) if disk.any() else float(d[pv, pu])
+        # the palm is the farthest surface in its circle: fingers curled in front of it are not
+        disk = self._disk(d.shape, pu, pv, r_px) & obj & (d > 0)
+        z = float(np.percentile(d[disk], cfg.palm_depth_percentile)) if disk.any() else float(d[pv, pu])
         r_m = r_px * z * 1e-3 / K.fx
         lo, hi = (x * self.scale for x in cfg.palm_radius_m)
         out.update(z=z, r_m=r_m)
