@@ -106,33 +106,42 @@ def sr305_detection_picture(out: Path) -> None:
 
 
 def sr305_tracking_picture(out: Path) -> None:
-    """The tracker on the 8 real SR305 frames: the fitted model's skeleton over the depth,
-    detected fingertips as dots, annotated true tips as crosses."""
+    """The tracker on the 8 real SR305 frames, cropped to the hand: the fitted model's
+    skeleton over the depth, reported fingertips as dots, annotated true tips as crosses."""
     import json
 
     import cv2
 
     from tracker.camera import project
     from tracker.io import RecordingReader
+    from tracker.model import FINGERS
     from tracker.pipeline import Tracker
 
     rec = RecordingReader(ROOT.parent / "shared" / "data" / "sr305-open-hand")
     truth = json.loads((ROOT / "tests" / "data" / "sr305_annotations.json").read_text())["frames"]
     tiles = []
+    half = 150                                   # crop: 300 x 300 px around the palm
     with Tracker(rec.intrinsics, hand="right") as tr:
         for i in range(len(rec)):
             d = rec.depth_mm(i)
             s = tr.update(d, t=float(rec.timestamps[i]))
             img = np.ascontiguousarray(viz.depth_image(d, span_mm=350))
-            for uv in truth[str(i)]["fingertips"].values():
+            true = truth[str(i)]["fingertips"]
+            for uv in true.values():
                 u, v = (int(round(x)) for x in uv)
                 cv2.drawMarker(img, (u, v), (255, 255, 255), cv2.MARKER_CROSS, 14, 2)
-            if s.hand_found:
-                img = viz.draw_skeleton(img, project(tr.model.forward(s.pose).joints, rec.intrinsics), 2)
-                img = viz.draw_fingertips(img, s.fingertips_px, radius=5)
-            n = sum(v is not None for v in s.fingertips.values())
-            tiles.append(viz.caption(cv2.resize(img, (480, 360), interpolation=cv2.INTER_AREA),
-                                     f"frame {i}: {n} fingertips found" if s.hand_found else f"frame {i}: no hand"))
+            if not s.hand_found:
+                tiles.append(viz.caption(cv2.resize(img, (360, 360)), f"frame {i}: no hand"))
+                continue
+            img = viz.draw_skeleton(img, project(tr.model.forward(s.pose).joints, rec.intrinsics), 2)
+            img = viz.draw_fingertips(img, s.fingertips_px, radius=5)
+            ok = sum(s.fingertips_px[f] is not None and
+                     np.hypot(*(np.asarray(s.fingertips_px[f]) - true[f])) < 15 for f in FINGERS)
+            cu, cv = (int(round(x)) * tr._step for x in s.detection.palm_px)
+            pad = np.pad(img, ((half, half), (half, half), (0, 0)))
+            crop = pad[cv:cv + 2 * half, cu:cu + 2 * half]
+            tiles.append(viz.caption(cv2.resize(crop, (360, 360), interpolation=cv2.INTER_AREA),
+                                     f"frame {i}: {ok} of 5 tips within 15 px"))
     viz.save_png(out, viz.grid(tiles, columns=4))
 
 

@@ -185,3 +185,29 @@ def test_passes_stop_once_every_finger_is_named(K):
     fixed = FingertipDetector(FingertipConfig(min_passes=10, passes=10)).detect(d, labels)
     assert len(fixed.candidates) == 10
     assert [c.vertex for c in fixed.candidates[:len(names)]] == [c.vertex for c in res.candidates]
+
+
+@pytest.mark.parametrize("hand, rz_deg", [("right", 0), ("right", 130), ("left", -70), ("left", 180)])
+def test_open_hand_tips_named_by_their_order(K, hand, rz_deg):
+    """At a start, an open spread hand's tips are named by their order around the palm,
+    without parsing labels: any in-plane turn, either hand; a fist gives none."""
+    from tracker.open_hand import open_hand_fingertips, open_hand_pose
+    from tracker.model import Pose
+
+    model = HandModel(HandShape(hand=hand))
+    p = Pose(palm_center=[0.0, 0.02, -0.5], rotation=np.radians([5.0, -8.0, rz_deg]), angles=SPREAD)
+    truth = model.forward(p).fingertips
+    with Renderer(K, model, background_mm=BACKGROUND_MM) as r:
+        depth = KinectNoise().apply(r.render(p, with_points=False).depth_mm, np.random.default_rng(1))
+        fist = Pose(palm_center=p.palm_center, rotation=p.rotation,
+                    angles=sequence_poses("grasp")[len(sequence_poses("grasp")) // 2].angles)
+        fist_depth = r.render(fist, with_points=False).depth_mm
+    det = HandDetector(K).detect(depth)
+    tips = open_hand_fingertips(det, K.fx)
+    assert tips is not None and sorted(tips) == sorted(FINGERS)
+    for k, f in enumerate(FINGERS):
+        assert np.linalg.norm(tips[f].position - truth[k]) < 0.012, f
+    start = open_hand_pose(tips, det, model, np.array([[-15, 15], [-15, 15], [-180, 180.0]]))
+    turn = np.degrees(np.angle(np.exp(1j * (start.rotation[2] - p.rotation[2]))))
+    assert abs(turn) < 8
+    assert open_hand_fingertips(HandDetector(K).detect(fist_depth), K.fx) is None

@@ -3,12 +3,14 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tracker.camera import Intrinsics
+from tracker.camera import Intrinsics, project
 from tracker.evaluate import evaluate, read_track
+from tracker.io import RecordingReader
 from tracker.model import FINGERS, HandModel, HandShape, Pose, euler_to_matrix
 from tracker.pipeline import Tracker
 from tracker.pose import FingerChains, PoseEstimator, palm_normal, rotation_from_vectors
@@ -161,6 +163,16 @@ def test_track_cli_on_the_sr305_frames(tmp_path):
     assert r.returncode == 0, r.stderr
     track = read_track(out)
     assert len(track) == 8 and all(t["hand_found"] for t in track)
+    # every frame: five tips, one on each finger, each within 15 px of the hand-annotated
+    # tip (tests/data/sr305_annotations.json, made by eye); the fitted model's tips too
+    truth = json.loads((Path(__file__).parent / "data" / "sr305_annotations.json").read_text())
     for t in track:
-        for uv in t["fingertips_px"].values():
-            assert uv is None or (0 <= uv[0] < 640 and 0 <= uv[1] < 480)
+        true = truth["frames"][str(t["frame"])]["fingertips"]
+        for f in FINGERS:
+            uv, model_uv = t["fingertips_px"][f], t["model_fingertips"][f]
+            assert uv is not None, f"frame {t['frame']}: no {f} tip"
+            err = np.hypot(*(np.asarray(uv) - true[f]))
+            assert err < 15, f"frame {t['frame']}: {f} tip {err:.0f} px from the annotation"
+            m = project(np.asarray(model_uv)[None], RecordingReader(sr305).intrinsics)[0]
+            err = np.hypot(*(m - true[f]))
+            assert err < 25, f"frame {t['frame']}: model's {f} tip {err:.0f} px off"

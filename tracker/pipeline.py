@@ -18,6 +18,7 @@ from .config import TrackerConfig
 from .detect import Detection, HandDetector
 from .fingertips import FingertipDetector, FingertipResult
 from .model import FINGERS, HandModel, HandShape, Pose
+from .open_hand import open_hand_fingertips, open_hand_pose
 from .parse import HandParser
 from .pose import PoseEstimator
 
@@ -154,8 +155,14 @@ class Tracker:
         if not init and (t - self._last_t > self.config.restart_gap_s or self._jumped(det, ref)):
             init, ref = True, self._initial_pose(det)
         passes = self.config.init_passes if init else 1
+        # on a (re)start the parsing's labels rest on a guessed pose: an open hand's tips are
+        # named by their order around the palm instead (tracker.open_hand)
+        named = open_hand_fingertips(det, self.K.fx, self.config.fingertips,
+                                     self.model.shape.scale) if init else None
+        if named is not None:   # the open hand that fits them starts the tracker
+            ref = open_hand_pose(named, det, self.model, self.estimator.limits_deg)
         for _ in range(passes):
-            state = self._track(det, ref, timing, depth_mm)
+            state = self._track(det, ref, timing, depth_mm, named)
             ref = state.pose
         state.frame, state.t, state.initialized = frame, t, init
         self._last_t = t
@@ -167,22 +174,26 @@ class Tracker:
         state.timing_ms = timing
         return state
 
-    def _track(self, det: Detection, ref: Pose, timing: dict, depth_mm: np.ndarray) -> HandState:
+    def _track(self, det: Detection, ref: Pose, timing: dict, depth_mm: np.ndarray,
+               named: dict | None = None) -> HandState:
         t1 = time.perf_counter()
         ctx = self.parser.prepare(det, ref)
         labels = self.parser.classify(ctx, self.parse_mode).labels
         t2 = time.perf_counter()
         tips = self.fingertip_detector.detect(det, labels)
+        if named is not None:
+            tips.tips = named
         t3 = time.perf_counter()
         positions = {f: (tips.tips[f].position if f in tips.tips else None) for f in FINGERS}
         res = self.estimator.estimate(det, labels, positions, ref, prior=None, mode=self.pose_mode,
-                                      rotation_hint=ctx.pose.rotation, depth_mm=depth_mm)
+                                      rotation_hint=ctx.pose.rotation, depth_mm=depth_mm,
+                                      rotation=None if named is None else ref.rotation)
         t4 = time.perf_counter()
         for k, dt in zip(STAGES[1:], (t2 - t1, t3 - t2, t4 - t3)):
             timing[k] = timing.get(k, 0.0) + dt * 1e3
         model_tips = self.model.forward(res.pose).fingertips
         # a tip the pose stage did not believe (a curled finger's knuckle) is not reported
-        kept = {f for f in FINGERS if f in tips.tips and res.fitted[f] == "tip"}
+        kept = {f for f in FINGERS if f in tips.tips and (res.fitted[f] == "tip" or named)}
         return HandState(
             frame=0, t=0.0, hand_found=True, pose=res.pose,
             fingertips={f: (positions[f] if f in kept else None) for f in FINGERS},

@@ -376,13 +376,16 @@ class PoseEstimator:
     def estimate(self, det, labels: np.ndarray, tips: dict[str, np.ndarray | None],
                  previous: Pose, prior: np.ndarray | None = None, mode: str = "ours",
                  rotation_hint: np.ndarray | None = None,
-                 depth_mm: np.ndarray | None = None) -> PoseResult:
+                 depth_mm: np.ndarray | None = None,
+                 rotation: np.ndarray | None = None) -> PoseResult:
         """The pose of one frame: T_g from detection, theta_g from the palm (8.1), IK (8.2).
 
         ``det`` is the :class:`~tracker.detect.Detection`, ``labels`` the parsing, ``tips`` the
         detected fingertips, ``previous`` the last pose (for what cannot be measured),
         ``rotation_hint`` the rotation used when no middle finger is seen (the parser's ICP),
-        ``depth_mm`` the whole frame (for the free-space term of mode "ours").
+        ``depth_mm`` the whole frame (for the free-space term of mode "ours"), ``rotation``
+        a global rotation measured otherwise (an open hand's fingertips at a start), which
+        then replaces section 8.1 (mode "ours" still refines it on the palm).
         """
         if mode not in MODES:
             raise ValueError(f"unknown pose mode {mode!r}; choose one of {', '.join(MODES)}")
@@ -397,7 +400,9 @@ class PoseEstimator:
         fallback = previous.rotation if rotation_hint is None else rotation_hint
         rot, n, d = self.global_rotation(det.points[palm], det.palm_px, middle_px, fallback)
         rz_forearm = None
-        if mode == "ours" and n is not None and det.forearm_dir is not None:
+        if rotation is not None:
+            rot = np.asarray(rotation, float).copy()
+        elif mode == "ours" and n is not None and det.forearm_dir is not None:
             # beyond the paper: rz from the forearm's image direction, which a curled middle
             # finger does not disturb (the model's forearm is rigid with the palm). rz is
             # solved exactly: the model's forearm axis, projected, must take that direction.
