@@ -1,7 +1,5 @@
-"""Fingertip localization (section 7): the building blocks, and open hands of both sides.
-
-Work in progress (issue 4): fists and curled fingers still yield knuckle extrema.
-"""
+"""Fingertip localization (section 7): the building blocks, open hands of both sides, two
+fingers side by side, a fist, and the open-hand naming of a start."""
 import numpy as np
 import pytest
 
@@ -211,3 +209,34 @@ def test_open_hand_tips_named_by_their_order(K, hand, rz_deg):
     turn = np.degrees(np.angle(np.exp(1j * (start.rotation[2] - p.rotation[2]))))
     assert abs(turn) < 8
     assert open_hand_fingertips(HandDetector(K).detect(fist_depth), K.fx) is None
+
+
+@pytest.mark.parametrize("sequence", ["grasp", "grasp-rotation"])
+def test_a_fist_shows_no_fingertip_but_the_thumb(K, sequence):
+    """A full fist, parsed against the previous pose: the curled fingers' knuckles are
+    extrema, but the finger-end test rejects them; only the thumb (visible) may be found.
+    Without the test (no finger bases) the stage reports knuckles, which is what it guards.
+    (The thumb's tip itself is not checked: on about a third of fist frames a strip of
+    pixels along the index finger is labelled thumb and its end is taken for the tip.)"""
+    from tracker.model import BASE_JOINTS
+    from tracker.synth import FIST
+
+    model = HandModel()
+    poses = sequence_poses(sequence)
+    fist = [i for i, p in enumerate(poses) if np.allclose(p.angles, FIST, atol=np.radians(2))]
+    picked = fist[::max(1, len(fist) // 8)][:8]
+    parser = HandParser(K, model)
+    ftd = FingertipDetector(model=model)
+    knuckles = 0
+    with Renderer(K, model, background_mm=BACKGROUND_MM) as r:
+        for i in picked:
+            depth = KinectNoise().apply(r.render(poses[i], with_points=False).depth_mm,
+                                        np.random.default_rng(i))
+            det = HandDetector(K).detect(depth)
+            parsing = parser.parse(det, poses[i - 1], "paper")
+            bases = model.forward(parsing.context.pose).joints[list(BASE_JOINTS)]
+            res = ftd.detect(det, parsing.labels, bases=bases)
+            assert set(res.tips) <= {"thumb"}, f"frame {i}: {sorted(res.tips)}"
+            knuckles += len(set(ftd.detect(det, parsing.labels).tips) - {"thumb"})
+    parser.close()
+    assert knuckles >= len(picked)          # the case is real: knuckles without the test

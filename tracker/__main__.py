@@ -230,7 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--step", type=int, default=None,
                    help="evaluate every n-th frame (default: parsing 1, fingertips 3)")
     s.add_argument("--sequence", action="append", choices=SEQUENCES,
-                   help="parsing: only this sequence (repeatable; default: all six)")
+                   help="tracker, parsing, fingertips: only this sequence (repeatable; default: all six)")
     s.add_argument("--pictures", metavar="DIR", help="parsing: save example pictures here")
     s.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     s.set_defaults(func=cmd_bench)

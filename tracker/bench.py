@@ -185,7 +185,10 @@ def print_parsing(res: dict) -> None:
         f"{k} {np.median([r['ms'][k] for r in noisy]):.1f}" for k in keys))
 
 
-FT_VARIANTS = {"paper": {}, "no reweighting": {"reweight": False}, "no k-means": {"cluster": False}}
+FT_VARIANTS = {"paper": {}, "finger-end test": {"finger_end": True},
+               "no reweighting": {"reweight": False}, "no k-means": {"cluster": False}}
+#: the variant drawn in the pictures: the stage as the tracker runs it
+FT_PICTURED = "finger-end test"
 
 
 def bench_fingertips(frames: int | None = None, step: int = 3, sequences=None,
@@ -199,7 +202,7 @@ def bench_fingertips(frames: int | None = None, step: int = 3, sequences=None,
     """
     from .camera import project
     from .fingertips import FingertipDetector
-    from .model import FINGERS, HandModel
+    from .model import BASE_JOINTS, FINGERS, HandModel
     from .parse import HandParser
     from .render import Renderer
     from .synth import BACKGROUND_MM, SEQUENCES, fingertip_visibility
@@ -221,12 +224,16 @@ def bench_fingertips(frames: int | None = None, step: int = 3, sequences=None,
                     n_frames += 1
                     tips = model.forward(poses[i]).fingertips
                     vis = fingertip_visibility(project(tips, K), -tips[:, 2] * 1e3, truth)
-                    labels = parser.parse(d, poses[i - 1], "paper").labels if d.found else None
+                    parsing = parser.parse(d, poses[i - 1], "paper") if d.found else None
+                    labels = None if parsing is None else parsing.labels
                     for v, kw in FT_VARIANTS.items():
                         st = stats[v]
                         st["visible"] += int(vis.sum())
                         if labels is None:
                             continue
+                        kw = dict(kw)
+                        if kw.pop("finger_end", False):     # the reference pose's finger bases
+                            kw["bases"] = model.forward(parsing.context.pose).joints[list(BASE_JOINTS)]
                         t = time.perf_counter()
                         res = ftd.detect(d, labels, **kw)
                         st["ms"].append((time.perf_counter() - t) * 1e3)
@@ -237,10 +244,10 @@ def bench_fingertips(frames: int | None = None, step: int = 3, sequences=None,
                                 st["err"].append(e * 1e3)
                             elif f in res.tips:
                                 st["false"] += 1
-                        if v == "paper" and pictures and noise == "kinect":
-                            found = sum(1 for k, f in enumerate(FINGERS) if vis[k] and f in res.tips
-                                        and np.linalg.norm(res.tips[f].position - tips[k]) < 0.02)
-                            examples.append((name, i, labels, res, project(tips, K), vis, found < vis.sum()))
+                        if v == FT_PICTURED and pictures and noise == "kinect":
+                            missed = [f for k, f in enumerate(FINGERS) if vis[k] and not (
+                                f in res.tips and np.linalg.norm(res.tips[f].position - tips[k]) < 0.02)]
+                            examples.append((name, i, labels, res, project(tips, K), vis, missed))
                 row = {"sequence": name, "noise": noise, "frames": n_frames, "variants": {}}
                 for v, st in stats.items():
                     row["variants"][v] = {
@@ -264,17 +271,28 @@ def _fingertip_pictures(folder: Path, examples) -> None:
 
     folder.mkdir(parents=True, exist_ok=True)
 
-    def tile(ex):
-        name, i, labels, res, px, vis, failed = ex
+    def tile(ex, zoom=3):
+        """The parsing cropped to the hand and enlarged: tip paths in black, found tips as
+        dots, visible true tips as crosses; the caption names the missed fingers."""
+        name, i, labels, res, px, vis, missed = ex
         img = np.ascontiguousarray(viz.label_image(labels))
         for f, t in res.tips.items():
             for v, u in t.path:
                 img[v, u] = (0, 0, 0)
+        vv, uu = np.nonzero(labels)
+        cv, cu = (int(vv.mean()), int(uu.mean())) if len(vv) else (labels.shape[0] // 2, labels.shape[1] // 2)
+        h = 40                                     # 80 x 80 px around the hand
+        pad = np.pad(img, ((h, h), (h, h), (0, 0)), constant_values=255)
+        img = cv2.resize(pad[cv:cv + 2 * h, cu:cu + 2 * h], None, fx=zoom, fy=zoom,
+                         interpolation=cv2.INTER_NEAREST)
+        at = lambda uv: (int((uv[0] - cu + h) * zoom), int((uv[1] - cv + h) * zoom))  # noqa: E731
         for k, f in enumerate(FINGERS):
             if vis[k]:
-                cv2.drawMarker(img, tuple(int(x) for x in px[k]), (0, 0, 0), cv2.MARKER_CROSS, 7)
-        img = viz.draw_fingertips(img, res.pixels_of_tips(), radius=3)
-        return viz.caption(img, f"{name} {i}: {len(res.tips)} tips" + (" (miss)" if failed else ""))
+                cv2.drawMarker(img, at(px[k]), (0, 0, 0), cv2.MARKER_CROSS, 14, 2)
+        tips = {f: (None if p is None else at(p)) for f, p in res.pixels_of_tips().items()}
+        img = viz.draw_fingertips(img, tips, radius=6)
+        text = f"{name} {i}: {len(res.tips)} tips" + (f", missed {' '.join(missed)}" if missed else "")
+        return viz.caption(img, text)
 
     by_seq = {}
     for ex in examples:
@@ -283,7 +301,7 @@ def _fingertip_pictures(folder: Path, examples) -> None:
     if tiles:
         viz.save_png(folder / "fingertips_examples.png", viz.grid(tiles, columns=3))
     for seq in ("grasp", "grasp-rotation"):
-        fails = [ex for ex in by_seq.get(seq, []) if ex[6]]
+        fails = [ex for ex in by_seq.get(seq, []) if ex[6]]       # a visible tip missed
         if fails:
             pick = [fails[int(j)] for j in np.linspace(0, len(fails) - 1, min(8, len(fails)))]
             viz.save_png(folder / f"fingertips_failures_{seq}.png", viz.grid([tile(e) for e in pick], columns=4))

@@ -130,6 +130,15 @@ class FingertipConfig:
     min_label_share: float = 0.6
     #: the path's stretch on its finger must be at least this share of the finger's length
     min_finger_share: float = 0.5
+    #: finger-end test: a tip lies at least this share of its finger's length from the
+    #: finger's base joint (MCP, the thumb's CMC) of the reference pose; a fully curled
+    #: finger's knuckles lie at about 0.5, its tip at 0.4, a tip at 60 % of a grasp at 0.76
+    min_base_reach: float = 0.65
+    #: a curled finger's tip, the end of its own part: hidden when more than occluded_share
+    #: of the other hand readings within end_window (m) are occluder_mm nearer than it
+    end_window_m: float = 0.01
+    occluder_mm: float = 10.0
+    occluded_share: float = 0.3
     #: geodesic distance of a stretched fingertip, for the confidence (m)
     expected_reach_m: float = 0.12
     #: open-hand naming at a (re)start (tracker.open_hand): a fingertip is a peak of the

@@ -11,6 +11,12 @@ the metric of eq. (7), the KL divergence of the part labels along their paths pl
 Hausdorff distance of the paths; each cluster's farthest candidate is a fingertip, named by the
 label that dominates its path.
 
+Beyond the paper, given the finger bases of the parsing's reference pose: the finger-end test
+(a tip lies at least ``min_base_reach`` of its finger's length from its base, where a curled
+finger's knuckle, a fist's extremum, lies at about half), and for fingers left without a tip
+the end of the finger's own part (a thumb flexed across the palm touches it, so its extremum
+from the palm centre is its knuckle), when that end passes the test and is not occluded.
+
 Implementation: the graph is one CSR matrix per frame (graph.SearchGraph) whose weights are
 reweighted in place; every search starts from a super-source with an edge of weight 0 to the
 palm centre and one per shortcut. The passes stop after min_passes (K >= 5) once each finger has
@@ -24,7 +30,8 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.sparse.csgraph import connected_components
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
@@ -193,12 +200,15 @@ class FingertipDetector:
         self.finger_lengths = {f: float(np.sum(model.lengths[f])) for f in FINGERS}
 
     def detect(self, det: Detection, labels: np.ndarray, reweight: bool = True,
-               cluster: bool = True) -> FingertipResult:
+               cluster: bool = True, bases: np.ndarray | None = None) -> FingertipResult:
         """Fingertips from the detection ``det`` and the parsing ``labels`` (H, W).
 
         ``reweight`` and ``cluster`` switch the paper's path reweighting and K-means off (for
         the ablations of the benchmark): without clustering every candidate is named by its
-        path's label and the farthest per finger is kept.
+        path's label and the farthest per finger is kept. ``bases`` (5, 3), the base joints
+        of the fingers (MCP; the thumb's CMC) in the parsing's reference pose, enable the
+        finger-end test: a tip lies at least ``min_base_reach`` of its finger's length from
+        its base, where a curled finger's knuckle lies at about half.
         """
         cfg = self.cfg
         t0 = time.perf_counter()
@@ -238,9 +248,11 @@ class FingertipDetector:
             if join.any():
                 first = self._connect(g, graph, join, *first)
         t1 = time.perf_counter()
-        cands = self._candidates(graph, first, g.points, lab, reweight)
+        cands = self._candidates(graph, first, g.points, lab, reweight, bases)
         t2 = time.perf_counter()
         clusters, tips = self._select(cands, g, lab, cluster)
+        if bases is not None and len(tips) < len(FINGERS):
+            tips.update(self._finger_ends(g, lab, labels, bases, det, set(FINGERS) - set(tips)))
         t3 = time.perf_counter()
         timing = {"graph": (t1 - t0) * 1e3, "extrema": (t2 - t1) * 1e3, "select": (t3 - t2) * 1e3}
         return FingertipResult(tips=tips, candidates=cands, clusters=clusters, pixels=g.pixels,
@@ -266,8 +278,8 @@ class FingertipDetector:
         return dist, pred
 
     # ---- geodesic extrema with path reweighting
-    def _candidates(self, graph: SearchGraph, first, points, lab,
-                    reweight: bool) -> list[Candidate]:
+    def _candidates(self, graph: SearchGraph, first, points, lab, reweight: bool,
+                    bases: np.ndarray | None = None) -> list[Candidate]:
         """K passes of Dijkstra over ``graph`` (its weights are changed in place), the first
         one given (``first``: distances, predecessors): at least min_passes, then until every
         finger has a named candidate, at most ``passes``."""
@@ -293,7 +305,7 @@ class FingertipDetector:
             hist = np.bincount(path_lab, minlength=_N_LABELS) + smooth
             cand = Candidate(vertex=c, geodesic=float(first_dist[c]), path=path,
                              labels=hist / (len(path) + _N_LABELS * smooth))
-            self._name(cand, points, path_lab, hist)
+            self._name(cand, points, path_lab, hist, bases)
             cands.append(cand)
             names.add(cand.finger)
             if k + 1 >= cfg.min_passes and len(names - {None}) == len(FINGERS):
@@ -309,7 +321,7 @@ class FingertipDetector:
 
     # ---- clustering and naming
     def _name(self, c: Candidate, points: np.ndarray, path_lab: np.ndarray,
-              hist: np.ndarray) -> None:
+              hist: np.ndarray, bases: np.ndarray | None = None) -> None:
         """Name ``c`` by the label dominating its path (labels ``path_lab``, histogram
         ``hist``), if it ends on that finger."""
         cfg = self.cfg
@@ -330,8 +342,55 @@ class FingertipDetector:
         p = points[c.path]
         seg = (p[1:] - p[:-1])[on[1:] & on[:-1]]
         finger_len = float(np.sqrt((seg * seg).sum(1)).sum())
-        if finger_len >= cfg.min_finger_share * self.finger_lengths[name]:
-            c.finger, c.share = name, share
+        if finger_len < cfg.min_finger_share * self.finger_lengths[name]:
+            return
+        # beyond the paper: the finger-end test (a fist's extrema are its knuckles)
+        if bases is not None and np.linalg.norm(points[c.vertex] - bases[f]) < \
+                cfg.min_base_reach * self.finger_lengths[name]:
+            return
+        c.finger, c.share = name, share
+
+    def _finger_ends(self, g, lab: np.ndarray, labels: np.ndarray, bases: np.ndarray,
+                     det: Detection, missing: set) -> dict[str, Fingertip]:
+        """Beyond the paper: the tips of curled fingers, which the extrema from the palm centre
+        miss (a tip touching the palm is a shortcut back to it, so the extremum is the
+        knuckle; a thumb flexed across the palm, mostly). The end of a finger's own part,
+        geodesically farthest from its base within the part, is its tip when the part is long
+        enough (``min_finger_share`` of the finger), the end passes the finger-end test and
+        is not hidden: a tip occluded by a nearer surface is no tip."""
+        cfg = self.cfg
+        out = {}
+        nb, L8 = g.neighbours, g.lengths8
+        px_per_m = det.palm_radius_px / max(det.palm_radius_m, 1e-6)   # at the palm's depth
+        r = max(2, int(round(cfg.end_window_m * self.scale * px_per_m)))
+        for f in missing:
+            k = FINGERS.index(f)
+            ids = np.flatnonzero(lab == _FINGER_LABELS[k])
+            if len(ids) < 10:
+                continue
+            local = np.full(len(lab) + 1, -1)
+            local[ids] = np.arange(len(ids))
+            j = local.take(np.where(nb[ids] >= 0, nb[ids], len(lab)))      # (n, 8) local ids
+            a, c = np.nonzero(j >= 0)
+            m = sp.csr_matrix((L8[ids][a, c], (a, j[a, c])), shape=(len(ids),) * 2)
+            src = int(np.argmin(np.linalg.norm(g.points[ids] - bases[k], axis=1)))
+            dist = dijkstra(m, directed=False, indices=src)
+            dist[~np.isfinite(dist)] = -1.0
+            e = int(dist.argmax())
+            if dist[e] < cfg.min_finger_share * self.finger_lengths[f] or \
+                    np.linalg.norm(g.points[ids[e]] - bases[k]) < cfg.min_base_reach * self.finger_lengths[f]:
+                continue                 # too short a part, or the finger-end test fails
+            v, u = g.pixels[ids[e]]
+            z = -g.points[ids[e], 2] * 1e3
+            win = (slice(max(0, v - r), v + r + 1), slice(max(0, u - r), u + r + 1))
+            dz = det.depth_mm[win]
+            other = (dz > 0) & (labels[win] != _FINGER_LABELS[k])
+            if other.any() and np.mean(dz[other] < z - cfg.occluder_mm) > cfg.occluded_share:
+                continue
+            out[f] = Fingertip(finger=f, position=g.points[ids[e]].copy(),
+                               pixel=np.array([u, v], float), geodesic=float(dist[e]),
+                               confidence=0.5, path=g.pixels[ids[[src, e]]])
+        return out
 
     def _select(self, cands: list[Candidate], g, g_lab: np.ndarray, cluster: bool):
         """Cluster the named candidates, keep the farthest of each cluster."""

@@ -29,6 +29,8 @@ _JOINTS_OF = {"thumb": ("cmc", "mcp", "ip", "tip")}
 _JOINTS_OF.update({f: ("mcp", "pip", "dip", "tip") for f in FINGERS[1:]})
 #: wrist root + 20 joints (4 per finger, the last one the fingertip)
 JOINT_NAMES = ("wrist",) + tuple(f"{f}_{j}" for f in FINGERS for j in _JOINTS_OF[f])
+#: the first joint of each finger's chain (the thumb's CMC, the others' MCP)
+BASE_JOINTS = tuple(1 + 4 * i for i in range(len(FINGERS)))
 #: bone 0 is the palm; bones 1 + 3 i .. 3 + 3 i are the three segments of FINGERS[i]
 N_BONES = 1 + 3 * len(FINGERS)
 _MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])

@@ -17,7 +17,7 @@ from .camera import Intrinsics, project
 from .config import TrackerConfig
 from .detect import Detection, HandDetector
 from .fingertips import FingertipDetector, FingertipResult
-from .model import FINGERS, HandModel, HandShape, Pose
+from .model import BASE_JOINTS, FINGERS, HandModel, HandShape, Pose
 from .open_hand import open_hand_fingertips, open_hand_pose
 from .parse import HandParser
 from .pose import PoseEstimator
@@ -180,7 +180,8 @@ class Tracker:
         ctx = self.parser.prepare(det, ref)
         labels = self.parser.classify(ctx, self.parse_mode).labels
         t2 = time.perf_counter()
-        tips = self.fingertip_detector.detect(det, labels)
+        bases = self.model.forward(ctx.pose).joints[list(BASE_JOINTS)]
+        tips = self.fingertip_detector.detect(det, labels, bases=bases)
         if named is not None:
             tips.tips = named
         t3 = time.perf_counter()
