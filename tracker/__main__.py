@@ -231,7 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="evaluate every n-th frame (default: parsing 1, fingertips 3)")
     s.add_argument("--sequence", action="append", choices=SEQUENCES,
                    help="tracker, parsing, fingertips: only this sequence (repeatable; default: all six)")
-    s.add_argument("--pictures", metavar="DIR", help="parsing: save example pictures here")
+    s.add_argument("--pictures", metavar="DIR", help="parsing, fingertips: save example pictures here")
     s.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     s.set_defaults(func=cmd_bench)
     return p
