@@ -140,6 +140,11 @@ class PoseConfig:
     #: palm plane refitted without the points farther than this from it (m; 0 = the paper's
     #: plain PCA)
     palm_plane_trim_m: float = 0.0
+    #: palm plane by RANSAC (pose.palm_plane_inliers): inlier distance (m; 0 = off),
+    #: hypotheses, and the weight of points behind the plane
+    palm_ransac_m: float = 0.004
+    palm_ransac_hypotheses: int = 64
+    palm_ransac_behind_weight: float = 3.0
     #: CCD: sweeps over the three free angles of each chain; each 1D step tries these offsets
     #: (degrees, both signs) from the current value and keeps the best
     ccd_sweeps: int = 3

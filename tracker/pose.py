@@ -55,6 +55,37 @@ def palm_normal(points: np.ndarray, trim_m: float | None = None, iterations: int
     return n if n @ (-points.mean(0)) > 0 else -n
 
 
+def palm_plane_inliers(points: np.ndarray, tol_m: float, hypotheses: int = 64,
+                       behind_weight: float = 3.0, seed: int = 0) -> np.ndarray:
+    """Mask of the points on the palm plane: a RANSAC plane that nothing lies behind (beyond the paper).
+
+    Points labelled palm that are not palm are curled fingers (or the thumb) lying over it,
+    in front of the palm as the camera sees it; so of the planes through three of the points,
+    the one kept has the most points within ``tol_m`` of it, less ``behind_weight`` times the
+    points more than 2 ``tol_m`` behind it (a plane through the fingers has the palm behind it).
+    """
+    n_pts = len(points)
+    rng = np.random.default_rng(seed)
+    tri = points[rng.integers(0, n_pts, (hypotheses, 3))]              # (H, 3, 3)
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    ln = np.linalg.norm(nrm, axis=1)
+    ok = ln > 1e-9
+    nrm = nrm[ok] / ln[ok, None]
+    o = tri[ok, 0]
+    nrm *= np.where((nrm * -o).sum(1) < 0, -1.0, 1.0)[:, None]      # toward the camera
+    h = points @ nrm.T - (o * nrm).sum(1)                              # (N, H), > 0 in front
+    score = (np.abs(h) < tol_m).sum(0) - behind_weight * (h < -2 * tol_m).sum(0)
+    best = int(np.argmax(score))
+    keep = np.abs(h[:, best]) < tol_m
+    if keep.sum() < 3:
+        return np.ones(n_pts, bool)
+    # refit: the least-squares plane of the inliers, and its inliers
+    q = points[keep]
+    c = q - q.mean(0)
+    n = np.linalg.eigh(c.T @ c)[1][:, 0]
+    return np.abs((points - q.mean(0)) @ n) < tol_m
+
+
 def rotation_from_vectors(normal: np.ndarray, direction_uv: np.ndarray,
                           limits_deg: np.ndarray) -> np.ndarray:
     """(rx, ry, rz) from the palm normal v_n and the image vector v_t^- (du, dv), eqs. (1), (8).
@@ -248,6 +279,11 @@ class PoseEstimator:
         lim = self.limits_deg
         if len(palm_points) < self.cfg.min_palm_points:
             return np.array(fallback, float), None, None
+        if self.cfg.palm_ransac_m > 0:
+            keep = palm_plane_inliers(palm_points, self.cfg.palm_ransac_m, self.cfg.palm_ransac_hypotheses,
+                                      self.cfg.palm_ransac_behind_weight)
+            if keep.sum() >= self.cfg.min_palm_points:
+                palm_points = palm_points[keep]
         n = palm_normal(palm_points, self.cfg.palm_plane_trim_m or None)
         if middle_px is None:
             rz = fallback[2]
