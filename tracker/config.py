@@ -173,6 +173,10 @@ class PoseConfig:
     palm_icp_iterations: int = 4
     palm_icp_points: int = 250
     palm_icp_max_pair_m: float = 0.015
+    palm_icp_inliers: bool = True
+    palm_icp_plane: bool = True
+    palm_icp_spacing_m: float = 0.003
+    palm_icp_first_pair_m: float = 0.06
     #: ... and whether it may move the palm centre (else it only turns the hand about it)
     palm_icp_translation: bool = True
     #: "ours": the detected (visible-surface) tip lies this far in front of the model's

@@ -237,6 +237,22 @@ def _segment_distance(points: np.ndarray, joints: np.ndarray, radii: np.ndarray)
     return np.min(np.abs(d - r), axis=2)
 
 
+def _surface_samples(model: HandModel, pieces: tuple[str, ...], spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points about ``spacing_m`` apart (uniform by area) on the skin of the named pieces of the hand frame
+    (bone 0), with their outward normals; deterministic (seeded)."""
+    import trimesh
+
+    P, N = [], []
+    for pc in model.pieces:
+        if pc.name not in pieces or pc.bone != 0:
+            continue
+        count = int(np.ceil(pc.mesh.area / spacing_m ** 2))
+        x, face = trimesh.sample.sample_surface(pc.mesh, count, seed=0)
+        P.append(np.asarray(x))
+        N.append(pc.mesh.face_normals[face])
+    return np.vstack(P), np.vstack(N)
+
+
 # --------------------------------------------------------------------------- the estimator
 
 @dataclass
@@ -263,6 +279,7 @@ class PoseEstimator:
         self.cfg = config
         self.chains = FingerChains(model)
         self._palm_idx = np.flatnonzero(model.skin.label == LABELS["palm"])
+        self._palm_surface = _surface_samples(model, ("palm",), config.palm_icp_spacing_m)
         self._mirror = np.array([-1.0, 1.0, 1.0]) if model.mirrored else np.ones(3)
         # eq. (1) for rx and ry; rz over the range the config allows (real hands point anywhere)
         self.limits_deg = np.array(model.table.global_limits_deg, float)
@@ -279,11 +296,6 @@ class PoseEstimator:
         lim = self.limits_deg
         if len(palm_points) < self.cfg.min_palm_points:
             return np.array(fallback, float), None, None
-        if self.cfg.palm_ransac_m > 0:
-            keep = palm_plane_inliers(palm_points, self.cfg.palm_ransac_m, self.cfg.palm_ransac_hypotheses,
-                                      self.cfg.palm_ransac_behind_weight)
-            if keep.sum() >= self.cfg.min_palm_points:
-                palm_points = palm_points[keep]
         n = palm_normal(palm_points, self.cfg.palm_plane_trim_m or None)
         if middle_px is None:
             rz = fallback[2]
@@ -431,7 +443,14 @@ class PoseEstimator:
         if mid.sum() >= cfg.min_middle_pixels:
             middle_px = np.array([u[mid].mean(), v[mid].mean()])
         fallback = previous.rotation if rotation_hint is None else rotation_hint
-        rot, n, d = self.global_rotation(det.points[palm], det.palm_px, middle_px, fallback)
+        palm_points = det.points[palm]
+        plane_points = palm_points
+        if cfg.palm_ransac_m > 0 and len(palm_points) >= cfg.min_palm_points:
+            keep = palm_plane_inliers(palm_points, cfg.palm_ransac_m, cfg.palm_ransac_hypotheses,
+                                      cfg.palm_ransac_behind_weight)
+            if keep.sum() >= cfg.min_palm_points:
+                plane_points = palm_points[keep]
+        rot, n, d = self.global_rotation(plane_points, det.palm_px, middle_px, fallback)
         rz_forearm = None
         if mode == "ours" and n is not None and det.forearm_dir is not None:
             # beyond the paper: rz from the forearm's image direction, which a curled middle
@@ -443,7 +462,7 @@ class PoseEstimator:
         pose = Pose(det.palm_center.copy(), rot, previous.angles.copy())
         points = None
         if mode == "ours" and n is not None:
-            pose = self.refine_palm(pose, det.points[palm])
+            pose = self.refine_palm(pose, plane_points if cfg.palm_icp_inliers else palm_points)
             if rz_forearm is not None:
                 pose.rotation[2] = rz_forearm
         if mode == "ours":
@@ -479,6 +498,55 @@ class PoseEstimator:
         return rz
 
     def refine_palm(self, pose: Pose, palm_points: np.ndarray) -> Pose:
+        if self.cfg.palm_icp_plane:
+            return self.refine_palm_plane(pose, palm_points)
+        return self.refine_palm_old(pose, palm_points)
+
+    def refine_palm_plane(self, pose: Pose, palm_points: np.ndarray) -> Pose:
+        """Beyond the paper: point-to-plane ICP of the model palm's camera-facing skin onto the palm points.
+
+        The model palm is densely sampled (its mesh is a coarse hull); each observed point is
+        paired with its nearest camera-facing sample, within ``palm_icp_first_pair_m`` on the first
+        iteration (the detected palm centre can be centimetres off, in front of a fist) and
+        ``palm_icp_max_pair_m`` after; each step is the linearized point-to-plane least squares for a
+        change of rx, ry (about the palm centre) and a translation. rz is kept: the turn about the
+        palm normal, which a flat palm hardly fixes, is the forearm's.
+        """
+        cfg = self.cfg
+        P = palm_points
+        if len(P) > cfg.palm_icp_points:
+            P = P[np.linspace(0, len(P) - 1, cfg.palm_icp_points).astype(int)]
+        lim = np.radians(self.limits_deg)
+        S, SN = self._palm_surface
+        out = pose.copy()
+        for k in range(cfg.palm_icp_iterations):
+            R = euler_to_matrix(*out.rotation)
+            c = out.palm_center
+            v = S @ R.T + c
+            nrm = SN @ R.T
+            facing = (nrm * -v).sum(1) > 0
+            if facing.sum() < 20:
+                break
+            v, nrm = v[facing], nrm[facing]
+            cut = cfg.palm_icp_first_pair_m if k == 0 else cfg.palm_icp_max_pair_m
+            d, idx = cKDTree(v).query(P, distance_upper_bound=cut)
+            ok = np.isfinite(d)
+            if ok.sum() < cfg.min_palm_points:
+                break
+            q, n, p = v[idx[ok]], nrm[idx[ok]], P[ok]
+            # Gauss-Newton step in (rx, ry, t): with R = Rz Ry Rx, d/drx turns about the hand's x
+            # axis R e_x and d/dry about Rz e_y, both through the palm centre; rz stays
+            rz = out.rotation[2]
+            E = np.stack([R[:, 0], [-np.sin(rz), np.cos(rz), 0.0]], 1)
+            A = np.hstack([np.cross(q - c, n) @ E, n])
+            b = ((p - q) * n).sum(1)
+            x = np.linalg.lstsq(A, b, rcond=None)[0]
+            out.rotation[:2] = np.clip(out.rotation[:2] + x[:2], lim[:2, 0], lim[:2, 1])
+            t = x[2:]
+            out.palm_center = c + (t if cfg.palm_icp_translation else 0.0)
+        return out
+
+    def refine_palm_old(self, pose: Pose, palm_points: np.ndarray) -> Pose:
         """Beyond the paper: ICP of the model palm's camera-facing skin onto the palm points.
 
         Each observed palm point is paired with its nearest model vertex (the observation is
