@@ -538,12 +538,16 @@ class PoseEstimator:
             # axis R e_x and d/dry about Rz e_y, both through the palm centre; rz stays
             rz = out.rotation[2]
             E = np.stack([R[:, 0], [-np.sin(rz), np.cos(rz), 0.0]], 1)
-            A = np.hstack([np.cross(q - c, n) @ E, n])
+            T = np.eye(3)
+            A = np.hstack([np.cross(q - c, n) @ E, n @ T])
             b = ((p - q) * n).sum(1)
             x = np.linalg.lstsq(A, b, rcond=None)[0]
             out.rotation[:2] = np.clip(out.rotation[:2] + x[:2], lim[:2, 0], lim[:2, 1])
-            t = x[2:]
+            t = T @ x[2:]
             out.palm_center = c + (t if cfg.palm_icp_translation else 0.0)
+        if not cfg.palm_icp_in_plane:
+            zn = euler_to_matrix(*out.rotation)[:, 2]
+            out.palm_center = pose.palm_center + zn * ((out.palm_center - pose.palm_center) @ zn)
         return out
 
     def refine_palm_old(self, pose: Pose, palm_points: np.ndarray) -> Pose:
