@@ -177,7 +177,12 @@ class PoseConfig:
     palm_icp_plane: bool = True
     palm_icp_spacing_m: float = 0.003
     palm_icp_first_pair_m: float = 0.06
-    palm_icp_in_plane: bool = False
+    palm_icp_in_plane: bool = True
+    palm_icp_wrist_m: float = 0.03
+    palm_icp_tangent_m: float = 0.0
+    palm_icp_max_tilt_deg: float = 0.0
+    palm_icp_from_previous: bool = True
+    palm_icp_first_normal: bool = False
     #: ... and whether it may move the palm centre (else it only turns the hand about it)
     palm_icp_translation: bool = True
     #: "ours": the detected (visible-surface) tip lies this far in front of the model's

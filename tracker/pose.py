@@ -279,7 +279,11 @@ class PoseEstimator:
         self.cfg = config
         self.chains = FingerChains(model)
         self._palm_idx = np.flatnonzero(model.skin.label == LABELS["palm"])
-        self._palm_surface = _surface_samples(model, ("palm",), config.palm_icp_spacing_m)
+        self._palm_surface = _surface_samples(model, ("palm", "forearm") if config.palm_icp_wrist_m > 0 else ("palm",),
+                                              config.palm_icp_spacing_m)
+        if config.palm_icp_wrist_m > 0:      # the forearm's near end only: the wrist
+            keep = self._palm_surface[0][:, 1] > model.wrist[1] - config.palm_icp_wrist_m
+            self._palm_surface = (self._palm_surface[0][keep], self._palm_surface[1][keep])
         self._mirror = np.array([-1.0, 1.0, 1.0]) if model.mirrored else np.ones(3)
         # eq. (1) for rx and ry; rz over the range the config allows (real hands point anywhere)
         self.limits_deg = np.array(model.table.global_limits_deg, float)
@@ -459,7 +463,8 @@ class PoseEstimator:
             rz_forearm = self._rz_from_forearm(det, n, fallback[2])
             rot = rotation_from_vectors(n, np.array([-np.sin(rz_forearm), -np.cos(rz_forearm)]),
                                         self.limits_deg)
-        pose = Pose(det.palm_center.copy(), rot, previous.angles.copy())
+        start = previous.palm_center if cfg.palm_icp_from_previous else det.palm_center
+        pose = Pose(start.copy(), rot, previous.angles.copy())
         points = None
         if mode == "ours" and n is not None:
             pose = self.refine_palm(pose, plane_points if cfg.palm_icp_inliers else palm_points)
@@ -534,15 +539,24 @@ class PoseEstimator:
             if ok.sum() < cfg.min_palm_points:
                 break
             q, n, p = v[idx[ok]], nrm[idx[ok]], P[ok]
+            if k > 0 and cfg.palm_icp_tangent_m > 0:
+                h = ((p - q) * n).sum(1)
+                side = np.sqrt(np.maximum(d[ok] ** 2 - h ** 2, 0.0)) < cfg.palm_icp_tangent_m
+                if side.sum() >= cfg.min_palm_points:
+                    q, n, p = q[side], n[side], p[side]
             # Gauss-Newton step in (rx, ry, t): with R = Rz Ry Rx, d/drx turns about the hand's x
             # axis R e_x and d/dry about Rz e_y, both through the palm centre; rz stays
             rz = out.rotation[2]
             E = np.stack([R[:, 0], [-np.sin(rz), np.cos(rz), 0.0]], 1)
-            T = np.eye(3)
+            T = R[:, 2:] if (k == 0 and cfg.palm_icp_first_normal) else np.eye(3)
             A = np.hstack([np.cross(q - c, n) @ E, n @ T])
             b = ((p - q) * n).sum(1)
             x = np.linalg.lstsq(A, b, rcond=None)[0]
-            out.rotation[:2] = np.clip(out.rotation[:2] + x[:2], lim[:2, 0], lim[:2, 1])
+            r = out.rotation[:2] + x[:2]
+            if cfg.palm_icp_max_tilt_deg > 0:
+                m = np.radians(cfg.palm_icp_max_tilt_deg)
+                r = np.clip(r, pose.rotation[:2] - m, pose.rotation[:2] + m)
+            out.rotation[:2] = np.clip(r, lim[:2, 0], lim[:2, 1])
             t = T @ x[2:]
             out.palm_center = c + (t if cfg.palm_icp_translation else 0.0)
         if not cfg.palm_icp_in_plane:
