@@ -140,8 +140,8 @@ class PoseConfig:
     #: palm plane refitted without the points farther than this from it (m; 0 = the paper's
     #: plain PCA)
     palm_plane_trim_m: float = 0.0
-    #: palm plane by RANSAC (pose.palm_plane_inliers): inlier distance (m; 0 = off),
-    #: hypotheses, and the weight of points behind the plane
+    #: "ours": the palm plane by RANSAC (pose.palm_plane_inliers): inlier distance (m; 0 =
+    #: all palm points), hypotheses, and the weight of points behind the plane
     palm_ransac_m: float = 0.004
     palm_ransac_hypotheses: int = 64
     palm_ransac_behind_weight: float = 3.0
@@ -169,20 +169,15 @@ class PoseConfig:
     #: "ours": a detected tip is dropped when the finger's points and free space cost this
     #: much more (same units as the IK cost, m^2) with it than without it (0 = never)
     tip_doubt: float = 3e-4
-    #: "ours": ICP of the model palm onto the palm points (iterations, points, pair cut-off)
+    #: "ours": point-to-plane ICP of the model palm and wrist onto the palm plane's points
+    #: (iterations, points, pair cut-off on the first iteration and after, spacing of the
+    #: model's surface samples, length of the forearm matched as the wrist)
     palm_icp_iterations: int = 4
     palm_icp_points: int = 250
-    palm_icp_max_pair_m: float = 0.015
-    palm_icp_inliers: bool = True
-    palm_icp_plane: bool = True
-    palm_icp_spacing_m: float = 0.003
     palm_icp_first_pair_m: float = 0.06
-    palm_icp_in_plane: bool = True
+    palm_icp_max_pair_m: float = 0.015
+    palm_icp_spacing_m: float = 0.003
     palm_icp_wrist_m: float = 0.03
-    palm_icp_tangent_m: float = 0.0
-    palm_icp_max_tilt_deg: float = 0.0
-    palm_icp_from_previous: bool = True
-    palm_icp_first_normal: bool = False
     #: ... and whether it may move the palm centre (else it only turns the hand about it)
     palm_icp_translation: bool = True
     #: "ours": the detected (visible-surface) tip lies this far in front of the model's

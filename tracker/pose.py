@@ -27,7 +27,6 @@ from .camera import Intrinsics, project
 from .config import PoseConfig
 from .model import (FINGER_LABEL, FINGERS, LABELS, HandModel, Pose, apply_coupling,
                     euler_to_matrix, finger_angle_slots, matrix_to_euler)
-from .parse import kabsch
 
 MODES = ("paper", "ours")
 
@@ -237,12 +236,13 @@ def _segment_distance(points: np.ndarray, joints: np.ndarray, radii: np.ndarray)
     return np.min(np.abs(d - r), axis=2)
 
 
-def _surface_samples(model: HandModel, pieces: tuple[str, ...], spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Points about ``spacing_m`` apart (uniform by area) on the skin of the named pieces of the hand frame
-    (bone 0), with their outward normals; deterministic (seeded)."""
+def _surface_samples(model: HandModel, pieces: tuple[str, ...], spacing_m: float):
+    """Points about ``spacing_m`` apart (uniform by area, seeded) on the named pieces of the
+    hand frame (bone 0; mirrored for a left hand like the skin), their outward normals, and
+    whether each is on the forearm."""
     import trimesh
 
-    P, N = [], []
+    P, N, F = [], [], []
     for pc in model.pieces:
         if pc.name not in pieces or pc.bone != 0:
             continue
@@ -250,7 +250,8 @@ def _surface_samples(model: HandModel, pieces: tuple[str, ...], spacing_m: float
         x, face = trimesh.sample.sample_surface(pc.mesh, count, seed=0)
         P.append(np.asarray(x))
         N.append(pc.mesh.face_normals[face])
-    return np.vstack(P), np.vstack(N)
+        F.append(np.full(len(x), pc.label == LABELS["forearm"]))
+    return np.vstack(P), np.vstack(N), np.concatenate(F)
 
 
 # --------------------------------------------------------------------------- the estimator
@@ -278,12 +279,9 @@ class PoseEstimator:
         self.model = model
         self.cfg = config
         self.chains = FingerChains(model)
-        self._palm_idx = np.flatnonzero(model.skin.label == LABELS["palm"])
-        self._palm_surface = _surface_samples(model, ("palm", "forearm") if config.palm_icp_wrist_m > 0 else ("palm",),
-                                              config.palm_icp_spacing_m)
-        if config.palm_icp_wrist_m > 0:      # the forearm's near end only: the wrist
-            keep = self._palm_surface[0][:, 1] > model.wrist[1] - config.palm_icp_wrist_m
-            self._palm_surface = (self._palm_surface[0][keep], self._palm_surface[1][keep])
+        S, SN, forearm = _surface_samples(model, ("palm", "forearm"), config.palm_icp_spacing_m)
+        keep = ~forearm | (S[:, 1] > model.wrist[1] - config.palm_icp_wrist_m)   # palm and wrist
+        self._palm_surface = (S[keep], SN[keep], cKDTree(S[keep]))
         self._mirror = np.array([-1.0, 1.0, 1.0]) if model.mirrored else np.ones(3)
         # eq. (1) for rx and ry; rz over the range the config allows (real hands point anywhere)
         self.limits_deg = np.array(model.table.global_limits_deg, float)
@@ -449,7 +447,7 @@ class PoseEstimator:
         fallback = previous.rotation if rotation_hint is None else rotation_hint
         palm_points = det.points[palm]
         plane_points = palm_points
-        if cfg.palm_ransac_m > 0 and len(palm_points) >= cfg.min_palm_points:
+        if mode == "ours" and cfg.palm_ransac_m > 0 and len(palm_points) >= cfg.min_palm_points:
             keep = palm_plane_inliers(palm_points, cfg.palm_ransac_m, cfg.palm_ransac_hypotheses,
                                       cfg.palm_ransac_behind_weight)
             if keep.sum() >= cfg.min_palm_points:
@@ -463,11 +461,13 @@ class PoseEstimator:
             rz_forearm = self._rz_from_forearm(det, n, fallback[2])
             rot = rotation_from_vectors(n, np.array([-np.sin(rz_forearm), -np.cos(rz_forearm)]),
                                         self.limits_deg)
-        start = previous.palm_center if cfg.palm_icp_from_previous else det.palm_center
+        # "ours": the palm ICP below starts from the last pose's palm centre (the detected one
+        # sits on the fingers in front of a fist; the ICP moves it in the palm's plane too)
+        start = previous.palm_center if mode == "ours" and n is not None else det.palm_center
         pose = Pose(start.copy(), rot, previous.angles.copy())
         points = None
         if mode == "ours" and n is not None:
-            pose = self.refine_palm(pose, plane_points if cfg.palm_icp_inliers else palm_points)
+            pose = self.refine_palm(pose, plane_points)
             if rz_forearm is not None:
                 pose.rotation[2] = rz_forearm
         if mode == "ours":
@@ -503,99 +503,46 @@ class PoseEstimator:
         return rz
 
     def refine_palm(self, pose: Pose, palm_points: np.ndarray) -> Pose:
-        if self.cfg.palm_icp_plane:
-            return self.refine_palm_plane(pose, palm_points)
-        return self.refine_palm_old(pose, palm_points)
+        """Beyond the paper: point-to-plane ICP of the model palm (and wrist) onto the palm points.
 
-    def refine_palm_plane(self, pose: Pose, palm_points: np.ndarray) -> Pose:
-        """Beyond the paper: point-to-plane ICP of the model palm's camera-facing skin onto the palm points.
-
-        The model palm is densely sampled (its mesh is a coarse hull); each observed point is
-        paired with its nearest camera-facing sample, within ``palm_icp_first_pair_m`` on the first
-        iteration (the detected palm centre can be centimetres off, in front of a fist) and
-        ``palm_icp_max_pair_m`` after; each step is the linearized point-to-plane least squares for a
-        change of rx, ry (about the palm centre) and a translation. rz is kept: the turn about the
-        palm normal, which a flat palm hardly fixes, is the forearm's.
+        The model's palm and the first ``palm_icp_wrist_m`` of its forearm (the wrist, which the
+        parser often labels palm) are densely sampled once, in the hand frame (the mesh is a
+        coarse hull). Each observed point is paired with its nearest sample, if that faces the
+        camera and lies within ``palm_icp_first_pair_m`` on the first iteration (the start can be
+        centimetres off) and ``palm_icp_max_pair_m`` after; each step is the linearized
+        point-to-plane least squares for a change of rx, ry (about the palm centre) and of the
+        palm centre. rz is kept: the turn about the palm normal, which a flat palm hardly fixes,
+        is the forearm's. rx and ry stay inside eq. (1).
         """
         cfg = self.cfg
         P = palm_points
         if len(P) > cfg.palm_icp_points:
             P = P[np.linspace(0, len(P) - 1, cfg.palm_icp_points).astype(int)]
         lim = np.radians(self.limits_deg)
-        S, SN = self._palm_surface
+        S, SN, tree = self._palm_surface
         out = pose.copy()
         for k in range(cfg.palm_icp_iterations):
-            R = euler_to_matrix(*out.rotation)
+            R = euler_to_matrix(*out.rotation)                           # hand frame -> camera
             c = out.palm_center
-            v = S @ R.T + c
-            nrm = SN @ R.T
-            facing = (nrm * -v).sum(1) > 0
-            if facing.sum() < 20:
-                break
-            v, nrm = v[facing], nrm[facing]
             cut = cfg.palm_icp_first_pair_m if k == 0 else cfg.palm_icp_max_pair_m
-            d, idx = cKDTree(v).query(P, distance_upper_bound=cut)
+            d, idx = tree.query((P - c) @ R, distance_upper_bound=cut)   # in the hand frame
             ok = np.isfinite(d)
-            if ok.sum() < cfg.min_palm_points:
+            q = S[idx[ok]] @ R.T + c
+            n = SN[idx[ok]] @ R.T
+            facing = (n * -q).sum(1) > 0
+            if facing.sum() < cfg.min_palm_points:
                 break
-            q, n, p = v[idx[ok]], nrm[idx[ok]], P[ok]
-            if k > 0 and cfg.palm_icp_tangent_m > 0:
-                h = ((p - q) * n).sum(1)
-                side = np.sqrt(np.maximum(d[ok] ** 2 - h ** 2, 0.0)) < cfg.palm_icp_tangent_m
-                if side.sum() >= cfg.min_palm_points:
-                    q, n, p = q[side], n[side], p[side]
+            q, n, p = q[facing], n[facing], P[ok][facing]
             # Gauss-Newton step in (rx, ry, t): with R = Rz Ry Rx, d/drx turns about the hand's x
             # axis R e_x and d/dry about Rz e_y, both through the palm centre; rz stays
             rz = out.rotation[2]
             E = np.stack([R[:, 0], [-np.sin(rz), np.cos(rz), 0.0]], 1)
-            T = R[:, 2:] if (k == 0 and cfg.palm_icp_first_normal) else np.eye(3)
-            A = np.hstack([np.cross(q - c, n) @ E, n @ T])
+            A = np.hstack([np.cross(q - c, n) @ E, n])
             b = ((p - q) * n).sum(1)
             x = np.linalg.lstsq(A, b, rcond=None)[0]
-            r = out.rotation[:2] + x[:2]
-            if cfg.palm_icp_max_tilt_deg > 0:
-                m = np.radians(cfg.palm_icp_max_tilt_deg)
-                r = np.clip(r, pose.rotation[:2] - m, pose.rotation[:2] + m)
-            out.rotation[:2] = np.clip(r, lim[:2, 0], lim[:2, 1])
-            t = T @ x[2:]
-            out.palm_center = c + (t if cfg.palm_icp_translation else 0.0)
-        if not cfg.palm_icp_in_plane:
-            zn = euler_to_matrix(*out.rotation)[:, 2]
-            out.palm_center = pose.palm_center + zn * ((out.palm_center - pose.palm_center) @ zn)
-        return out
-
-    def refine_palm_old(self, pose: Pose, palm_points: np.ndarray) -> Pose:
-        """Beyond the paper: ICP of the model palm's camera-facing skin onto the palm points.
-
-        Each observed palm point is paired with its nearest model vertex (the observation is
-        the partial one), pairs farther than ``palm_icp_max_pair_m`` are dropped; the global
-        rotation stays inside eq. (1).
-        """
-        cfg = self.cfg
-        sk = self.model.skin
-        P = palm_points
-        if len(P) > cfg.palm_icp_points:
-            P = P[np.linspace(0, len(P) - 1, cfg.palm_icp_points).astype(int)]
-        lim = np.radians(self.limits_deg)
-        out = pose.copy()
-        for _ in range(cfg.palm_icp_iterations):
-            B = self.model.global_transform(out)          # the palm bone is the hand frame
-            v = sk.vertices[self._palm_idx] @ B[:3, :3].T + B[:3, 3]
-            nrm = sk.normals[self._palm_idx] @ B[:3, :3].T
-            facing = (nrm * -v).sum(1) > 0
-            M = v[facing]
-            if len(M) < 20:
-                break
-            d, idx = cKDTree(M).query(P, distance_upper_bound=cfg.palm_icp_max_pair_m)
-            ok = np.isfinite(d)
-            if ok.sum() < cfg.min_palm_points:
-                break
-            src, dst = M[idx[ok]], P[ok]
-            R, t = kabsch(src, dst)
-            if not cfg.palm_icp_translation:
-                t = out.palm_center - R @ out.palm_center     # rotate about the palm centre
-            out.rotation = np.clip(matrix_to_euler(R @ euler_to_matrix(*out.rotation)), lim[:, 0], lim[:, 1])
-            out.palm_center = R @ out.palm_center + t
+            out.rotation[:2] = np.clip(out.rotation[:2] + x[:2], lim[:2, 0], lim[:2, 1])
+            if cfg.palm_icp_translation:
+                out.palm_center = c + x[2:]
         return out
 
     def _tip_targets(self, tips: dict, previous: Pose) -> dict:
