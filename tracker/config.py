@@ -141,10 +141,12 @@ class PoseConfig:
     #: plain PCA)
     palm_plane_trim_m: float = 0.0
     #: "ours": the palm plane by RANSAC (pose.palm_plane_inliers): inlier distance (m; 0 =
-    #: all palm points), hypotheses, and the weight of points behind the plane
+    #: all palm points), hypotheses, the weight of points behind the plane, and how many
+    #: points score the hypotheses
     palm_ransac_m: float = 0.004
     palm_ransac_hypotheses: int = 64
     palm_ransac_behind_weight: float = 3.0
+    palm_ransac_score_points: int = 400
     #: CCD: sweeps over the three free angles of each chain; each 1D step tries these offsets
     #: (degrees, both signs) from the current value and keeps the best
     ccd_sweeps: int = 3

@@ -55,13 +55,15 @@ def palm_normal(points: np.ndarray, trim_m: float | None = None, iterations: int
 
 
 def palm_plane_inliers(points: np.ndarray, tol_m: float, hypotheses: int = 64,
-                       behind_weight: float = 3.0, seed: int = 0) -> np.ndarray:
+                       behind_weight: float = 3.0, score_points: int = 400, seed: int = 0) -> np.ndarray:
     """Mask of the points on the palm plane: a RANSAC plane that nothing lies behind (beyond the paper).
 
     Points labelled palm that are not palm are curled fingers (or the thumb) lying over it,
     in front of the palm as the camera sees it; so of the planes through three of the points,
     the one kept has the most points within ``tol_m`` of it, less ``behind_weight`` times the
-    points more than 2 ``tol_m`` behind it (a plane through the fingers has the palm behind it).
+    points more than 2 ``tol_m`` behind it (a plane through the fingers has the palm behind it),
+    counted on about ``score_points`` of the points; the least-squares plane of its inliers
+    then gives the final inliers.
     """
     n_pts = len(points)
     rng = np.random.default_rng(seed)
@@ -72,10 +74,11 @@ def palm_plane_inliers(points: np.ndarray, tol_m: float, hypotheses: int = 64,
     nrm = nrm[ok] / ln[ok, None]
     o = tri[ok, 0]
     nrm *= np.where((nrm * -o).sum(1) < 0, -1.0, 1.0)[:, None]      # toward the camera
-    h = points @ nrm.T - (o * nrm).sum(1)                              # (N, H), > 0 in front
+    sub = points[::max(1, n_pts // score_points)]                      # scored on a subset
+    h = sub @ nrm.T - (o * nrm).sum(1)                                 # (n, H), > 0 in front
     score = (np.abs(h) < tol_m).sum(0) - behind_weight * (h < -2 * tol_m).sum(0)
     best = int(np.argmax(score))
-    keep = np.abs(h[:, best]) < tol_m
+    keep = np.abs((points - o[best]) @ nrm[best]) < tol_m
     if keep.sum() < 3:
         return np.ones(n_pts, bool)
     # refit: the least-squares plane of the inliers, and its inliers
@@ -449,7 +452,7 @@ class PoseEstimator:
         plane_points = palm_points
         if mode == "ours" and cfg.palm_ransac_m > 0 and len(palm_points) >= cfg.min_palm_points:
             keep = palm_plane_inliers(palm_points, cfg.palm_ransac_m, cfg.palm_ransac_hypotheses,
-                                      cfg.palm_ransac_behind_weight)
+                                      cfg.palm_ransac_behind_weight, cfg.palm_ransac_score_points)
             if keep.sum() >= cfg.min_palm_points:
                 plane_points = palm_points[keep]
         rot, n, d = self.global_rotation(plane_points, det.palm_px, middle_px, fallback)
