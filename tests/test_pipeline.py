@@ -11,7 +11,7 @@ from tracker.camera import Intrinsics
 from tracker.evaluate import evaluate, read_track
 from tracker.model import FINGERS, HandModel, HandShape, Pose, euler_to_matrix
 from tracker.pipeline import Tracker
-from tracker.pose import FingerChains, PoseEstimator, palm_normal, rotation_from_vectors
+from tracker.pose import FingerChains, PoseEstimator, palm_normal, palm_plane_inliers, rotation_from_vectors
 from tracker.render import Renderer
 from tracker.synth import BACKGROUND_MM, KinectNoise, render_sequence, sequence_poses
 
@@ -44,6 +44,37 @@ def test_palm_normal_faces_the_camera():
     pts = np.c_[rng.uniform(-0.04, 0.04, (300, 2)), rng.normal(0, 0.001, 300)] + [0, 0, -0.5]
     n = palm_normal(pts)
     assert n[2] > 0.99
+
+
+def test_palm_plane_ignores_fingers_in_front():
+    # a palm tilted by 10 degrees with curled fingers lying 15-25 mm in front of its upper half,
+    # a third of the points: plain PCA tilts toward them, the RANSAC plane does not
+    rng = np.random.default_rng(2)
+    R = euler_to_matrix(*np.radians([10.0, 0.0, 0.0]))
+    palm = np.c_[rng.uniform(-0.04, 0.04, (600, 2)), rng.normal(0, 0.0015, 600)]
+    fingers = np.c_[rng.uniform(-0.04, 0.04, 300), rng.uniform(0.0, 0.05, 300), rng.uniform(0.015, 0.025, 300)]
+    pts = np.vstack([palm, fingers]) @ R.T + [0, 0, -0.5]
+    truth = R[:, 2]
+    keep = palm_plane_inliers(pts, 0.004)
+    assert keep[:600].mean() > 0.9 and keep[600:].mean() < 0.05
+    assert np.degrees(np.arccos(palm_normal(pts[keep]) @ truth)) < 1.0
+    assert np.degrees(np.arccos(palm_normal(pts) @ truth)) > 5.0
+
+
+@pytest.mark.parametrize("hand", ["right", "left"])
+def test_palm_icp_recovers_tilt_and_centre(hand):
+    m = HandModel(HandShape(hand=hand))
+    est = PoseEstimator(K, m)
+    truth = Pose([0.01, -0.01, -0.5], np.radians([8.0, -6.0, 30.0]), np.zeros(21))
+    with Renderer(K, m, background_mm=BACKGROUND_MM) as scene:
+        r = scene.render(truth)
+    v, u = r.pixels.T
+    palm = r.points[r.labels[v, u] == 1]
+    start = Pose(truth.palm_center + [0.005, -0.01, 0.02], truth.rotation + np.radians([4.0, -4.0, 0.0]),
+                 truth.angles)
+    got = est.refine_palm(start, palm)
+    assert np.degrees(np.abs(got.rotation - truth.rotation)).max() < 1.0
+    assert np.linalg.norm(got.palm_center - truth.palm_center) < 0.003
 
 
 def test_ik_reaches_the_fingertips():

@@ -284,6 +284,9 @@ class PoseEstimator:
         self.chains = FingerChains(model)
         S, SN, forearm = _surface_samples(model, ("palm", "forearm"), config.palm_icp_spacing_m)
         keep = ~forearm | (S[:, 1] > model.wrist[1] - config.palm_icp_wrist_m)   # palm and wrist
+        # the back of the hand never faces the camera within eq. (1): only the palm side and
+        # the rims are kept (a start in front of the palm would pair points with the back)
+        keep &= SN[:, 2] > -0.2
         self._palm_surface = (S[keep], SN[keep], cKDTree(S[keep]))
         self._mirror = np.array([-1.0, 1.0, 1.0]) if model.mirrored else np.ones(3)
         # eq. (1) for rx and ry; rz over the range the config allows (real hands point anywhere)
