@@ -174,7 +174,7 @@ class PoseConfig:
     #: "ours": point-to-plane ICP of the model palm and wrist onto the palm plane's points
     #: (iterations, points, pair cut-off on the first iteration and after, spacing of the
     #: model's surface samples, length of the forearm matched as the wrist)
-    palm_icp_iterations: int = 4
+    palm_icp_iterations: int = 3
     palm_icp_points: int = 250
     palm_icp_first_pair_m: float = 0.06
     palm_icp_max_pair_m: float = 0.015
