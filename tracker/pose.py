@@ -10,9 +10,12 @@ table sets the rest); eq. (9) is solved by cyclic coordinate descent, one free a
 each step a 1D search over multi-scale offsets inside the angle's static limits. The five fingers are solved at once
 (the same chain structure, batched in numpy).
 
-Beyond the paper (``mode="ours"``): the chain is also fitted to the 3D points the parser labelled
-as that finger (distance to the model's phalanx axes minus their radii), so a curled finger,
-whose tip is hidden, still gets its flexion from what is seen of it.
+Beyond the paper (``mode="ours"``): the palm plane is a RANSAC plane of the palm points with
+nothing behind it (curled fingers labelled palm lie in front of it); rz comes from the forearm;
+the model palm and wrist are then fitted to the plane's points by point-to-plane ICP (rx, ry
+and the palm centre). The chain is also fitted to the 3D points the parser labelled as that
+finger (distance to the model's phalanx axes minus their radii), so a curled finger, whose tip
+is hidden, still gets its flexion from what is seen of it.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from scipy.spatial import cKDTree
 from .camera import Intrinsics, project
 from .config import PoseConfig
 from .model import (FINGER_LABEL, FINGERS, LABELS, HandModel, Pose, apply_coupling,
-                    euler_to_matrix, finger_angle_slots, matrix_to_euler)
+                    euler_to_matrix, finger_angle_slots)
 
 MODES = ("paper", "ours")
 
@@ -71,6 +74,8 @@ def palm_plane_inliers(points: np.ndarray, tol_m: float, hypotheses: int = 64,
     nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     ln = np.linalg.norm(nrm, axis=1)
     ok = ln > 1e-9
+    if not ok.any():
+        return np.ones(n_pts, bool)
     nrm = nrm[ok] / ln[ok, None]
     o = tri[ok, 0]
     nrm *= np.where((nrm * -o).sum(1) < 0, -1.0, 1.0)[:, None]      # toward the camera
