@@ -10,9 +10,12 @@ table sets the rest); eq. (9) is solved by cyclic coordinate descent, one free a
 each step a 1D search over multi-scale offsets inside the angle's static limits. The five fingers are solved at once
 (the same chain structure, batched in numpy).
 
-Beyond the paper (``mode="ours"``): the chain is also fitted to the 3D points the parser labelled
-as that finger (distance to the model's phalanx axes minus their radii), so a curled finger,
-whose tip is hidden, still gets its flexion from what is seen of it.
+Beyond the paper (``mode="ours"``): the palm plane is a RANSAC plane of the palm points with
+nothing behind it (curled fingers labelled palm lie in front of it); rz comes from the forearm;
+the model palm and wrist are then fitted to the plane's points by point-to-plane ICP (rx, ry
+and the palm centre). The chain is also fitted to the 3D points the parser labelled as that
+finger (distance to the model's phalanx axes minus their radii), so a curled finger, whose tip
+is hidden, still gets its flexion from what is seen of it.
 """
 
 from __future__ import annotations
@@ -26,8 +29,7 @@ from scipy.spatial import cKDTree
 from .camera import Intrinsics, project
 from .config import PoseConfig
 from .model import (FINGER_LABEL, FINGERS, LABELS, HandModel, Pose, apply_coupling,
-                    euler_to_matrix, finger_angle_slots, matrix_to_euler)
-from .parse import kabsch
+                    euler_to_matrix, finger_angle_slots)
 
 MODES = ("paper", "ours")
 
@@ -53,6 +55,42 @@ def palm_normal(points: np.ndarray, trim_m: float | None = None, iterations: int
             keep = near
     # the palm faces the camera within eq. (1): the normal points toward it (+z, to the viewer)
     return n if n @ (-points.mean(0)) > 0 else -n
+
+
+def palm_plane_inliers(points: np.ndarray, tol_m: float, hypotheses: int = 64,
+                       behind_weight: float = 3.0, score_points: int = 400, seed: int = 0) -> np.ndarray:
+    """Mask of the points on the palm plane: a RANSAC plane that nothing lies behind (beyond the paper).
+
+    Points labelled palm that are not palm are curled fingers (or the thumb) lying over it,
+    in front of the palm as the camera sees it; so of the planes through three of the points,
+    the one kept has the most points within ``tol_m`` of it, less ``behind_weight`` times the
+    points more than 2 ``tol_m`` behind it (a plane through the fingers has the palm behind it),
+    counted on about ``score_points`` of the points; the least-squares plane of its inliers
+    then gives the final inliers.
+    """
+    n_pts = len(points)
+    rng = np.random.default_rng(seed)
+    tri = points[rng.integers(0, n_pts, (hypotheses, 3))]              # (H, 3, 3)
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    ln = np.linalg.norm(nrm, axis=1)
+    ok = ln > 1e-9
+    if not ok.any():
+        return np.ones(n_pts, bool)
+    nrm = nrm[ok] / ln[ok, None]
+    o = tri[ok, 0]
+    nrm *= np.where((nrm * -o).sum(1) < 0, -1.0, 1.0)[:, None]      # toward the camera
+    sub = points[::max(1, n_pts // score_points)]                      # scored on a subset
+    h = sub @ nrm.T - (o * nrm).sum(1)                                 # (n, H), > 0 in front
+    score = (np.abs(h) < tol_m).sum(0) - behind_weight * (h < -2 * tol_m).sum(0)
+    best = int(np.argmax(score))
+    keep = np.abs((points - o[best]) @ nrm[best]) < tol_m
+    if keep.sum() < 3:
+        return np.ones(n_pts, bool)
+    # refit: the least-squares plane of the inliers, and its inliers
+    q = points[keep]
+    c = q - q.mean(0)
+    n = np.linalg.eigh(c.T @ c)[1][:, 0]
+    return np.abs((points - q.mean(0)) @ n) < tol_m
 
 
 def rotation_from_vectors(normal: np.ndarray, direction_uv: np.ndarray,
@@ -206,6 +244,24 @@ def _segment_distance(points: np.ndarray, joints: np.ndarray, radii: np.ndarray)
     return np.min(np.abs(d - r), axis=2)
 
 
+def _surface_samples(model: HandModel, pieces: tuple[str, ...], spacing_m: float):
+    """Points about ``spacing_m`` apart (uniform by area, seeded) on the named pieces of the
+    hand frame (bone 0; mirrored for a left hand like the skin), their outward normals, and
+    whether each is on the forearm."""
+    import trimesh
+
+    P, N, F = [], [], []
+    for pc in model.pieces:
+        if pc.name not in pieces or pc.bone != 0:
+            continue
+        count = int(np.ceil(pc.mesh.area / spacing_m ** 2))
+        x, face = trimesh.sample.sample_surface(pc.mesh, count, seed=0)
+        P.append(np.asarray(x))
+        N.append(pc.mesh.face_normals[face])
+        F.append(np.full(len(x), pc.label == LABELS["forearm"]))
+    return np.vstack(P), np.vstack(N), np.concatenate(F)
+
+
 # --------------------------------------------------------------------------- the estimator
 
 @dataclass
@@ -231,7 +287,12 @@ class PoseEstimator:
         self.model = model
         self.cfg = config
         self.chains = FingerChains(model)
-        self._palm_idx = np.flatnonzero(model.skin.label == LABELS["palm"])
+        S, SN, forearm = _surface_samples(model, ("palm", "forearm"), config.palm_icp_spacing_m)
+        keep = ~forearm | (S[:, 1] > model.wrist[1] - config.palm_icp_wrist_m)   # palm and wrist
+        # the back of the hand never faces the camera within eq. (1): only the palm side and
+        # the rims are kept (a start in front of the palm would pair points with the back)
+        keep &= SN[:, 2] > -0.2
+        self._palm_surface = (S[keep], SN[keep], cKDTree(S[keep]))
         self._mirror = np.array([-1.0, 1.0, 1.0]) if model.mirrored else np.ones(3)
         # eq. (1) for rx and ry; rz over the range the config allows (real hands point anywhere)
         self.limits_deg = np.array(model.table.global_limits_deg, float)
@@ -398,7 +459,14 @@ class PoseEstimator:
         if mid.sum() >= cfg.min_middle_pixels:
             middle_px = np.array([u[mid].mean(), v[mid].mean()])
         fallback = previous.rotation if rotation_hint is None else rotation_hint
-        rot, n, d = self.global_rotation(det.points[palm], det.palm_px, middle_px, fallback)
+        palm_points = det.points[palm]
+        plane_points = palm_points
+        if mode == "ours" and cfg.palm_ransac_m > 0 and len(palm_points) >= cfg.min_palm_points:
+            keep = palm_plane_inliers(palm_points, cfg.palm_ransac_m, cfg.palm_ransac_hypotheses,
+                                      cfg.palm_ransac_behind_weight, cfg.palm_ransac_score_points)
+            if keep.sum() >= cfg.min_palm_points:
+                plane_points = palm_points[keep]
+        rot, n, d = self.global_rotation(plane_points, det.palm_px, middle_px, fallback)
         rz_forearm = None
         if rotation is not None:
             rot = np.asarray(rotation, float).copy()
@@ -409,10 +477,13 @@ class PoseEstimator:
             rz_forearm = self._rz_from_forearm(det, n, fallback[2])
             rot = rotation_from_vectors(n, np.array([-np.sin(rz_forearm), -np.cos(rz_forearm)]),
                                         self.limits_deg)
-        pose = Pose(det.palm_center.copy(), rot, previous.angles.copy())
+        # "ours": the palm ICP below starts from the last pose's palm centre (the detected one
+        # sits on the fingers in front of a fist; the ICP moves it in the palm's plane too)
+        start = previous.palm_center if mode == "ours" and n is not None else det.palm_center
+        pose = Pose(start.copy(), rot, previous.angles.copy())
         points = None
         if mode == "ours" and n is not None:
-            pose = self.refine_palm(pose, det.points[palm])
+            pose = self.refine_palm(pose, plane_points)
             if rz_forearm is not None:
                 pose.rotation[2] = rz_forearm
         if mode == "ours":
@@ -448,37 +519,46 @@ class PoseEstimator:
         return rz
 
     def refine_palm(self, pose: Pose, palm_points: np.ndarray) -> Pose:
-        """Beyond the paper: ICP of the model palm's camera-facing skin onto the palm points.
+        """Beyond the paper: point-to-plane ICP of the model palm (and wrist) onto the palm points.
 
-        Each observed palm point is paired with its nearest model vertex (the observation is
-        the partial one), pairs farther than ``palm_icp_max_pair_m`` are dropped; the global
-        rotation stays inside eq. (1).
+        The model's palm and the first ``palm_icp_wrist_m`` of its forearm (the wrist, which the
+        parser often labels palm) are densely sampled once, in the hand frame (the mesh is a
+        coarse hull). Each observed point is paired with its nearest sample, if that faces the
+        camera and lies within ``palm_icp_first_pair_m`` on the first iteration (the start can be
+        centimetres off) and ``palm_icp_max_pair_m`` after; each step is the linearized
+        point-to-plane least squares for a change of rx, ry (about the palm centre) and of the
+        palm centre. rz is kept: the turn about the palm normal, which a flat palm hardly fixes,
+        is the forearm's. rx and ry stay inside eq. (1).
         """
         cfg = self.cfg
-        sk = self.model.skin
         P = palm_points
         if len(P) > cfg.palm_icp_points:
             P = P[np.linspace(0, len(P) - 1, cfg.palm_icp_points).astype(int)]
         lim = np.radians(self.limits_deg)
+        S, SN, tree = self._palm_surface
         out = pose.copy()
-        for _ in range(cfg.palm_icp_iterations):
-            B = self.model.global_transform(out)          # the palm bone is the hand frame
-            v = sk.vertices[self._palm_idx] @ B[:3, :3].T + B[:3, 3]
-            nrm = sk.normals[self._palm_idx] @ B[:3, :3].T
-            facing = (nrm * -v).sum(1) > 0
-            M = v[facing]
-            if len(M) < 20:
-                break
-            d, idx = cKDTree(M).query(P, distance_upper_bound=cfg.palm_icp_max_pair_m)
+        for k in range(cfg.palm_icp_iterations):
+            R = euler_to_matrix(*out.rotation)                           # hand frame -> camera
+            c = out.palm_center
+            cut = cfg.palm_icp_first_pair_m if k == 0 else cfg.palm_icp_max_pair_m
+            d, idx = tree.query((P - c) @ R, distance_upper_bound=cut)   # in the hand frame
             ok = np.isfinite(d)
-            if ok.sum() < cfg.min_palm_points:
+            q = S[idx[ok]] @ R.T + c
+            n = SN[idx[ok]] @ R.T
+            facing = (n * -q).sum(1) > 0
+            if facing.sum() < cfg.min_palm_points:
                 break
-            src, dst = M[idx[ok]], P[ok]
-            R, t = kabsch(src, dst)
-            if not cfg.palm_icp_translation:
-                t = out.palm_center - R @ out.palm_center     # rotate about the palm centre
-            out.rotation = np.clip(matrix_to_euler(R @ euler_to_matrix(*out.rotation)), lim[:, 0], lim[:, 1])
-            out.palm_center = R @ out.palm_center + t
+            q, n, p = q[facing], n[facing], P[ok][facing]
+            # Gauss-Newton step in (rx, ry, t): with R = Rz Ry Rx, d/drx turns about the hand's x
+            # axis R e_x and d/dry about Rz e_y, both through the palm centre; rz stays
+            rz = out.rotation[2]
+            E = np.stack([R[:, 0], [-np.sin(rz), np.cos(rz), 0.0]], 1)
+            A = np.hstack([np.cross(q - c, n) @ E, n])
+            b = ((p - q) * n).sum(1)
+            x = np.linalg.lstsq(A, b, rcond=None)[0]
+            out.rotation[:2] = np.clip(out.rotation[:2] + x[:2], lim[:2, 0], lim[:2, 1])
+            if cfg.palm_icp_translation:
+                out.palm_center = c + x[2:]
         return out
 
     def _tip_targets(self, tips: dict, previous: Pose) -> dict:
