@@ -446,7 +446,8 @@ class PoseEstimator:
         ``rotation_hint`` the rotation used when no middle finger is seen (the parser's ICP),
         ``depth_mm`` the whole frame (for the free-space term of mode "ours"), ``rotation``
         a global rotation measured otherwise (an open hand's fingertips at a start), which
-        then replaces section 8.1 (mode "ours" still refines it on the palm).
+        then replaces section 8.1 and the palm fit (its rigid 3 cm of wrist turns a real hand
+        whose wrist is bent).
         """
         if mode not in MODES:
             raise ValueError(f"unknown pose mode {mode!r}; choose one of {', '.join(MODES)}")
@@ -482,7 +483,7 @@ class PoseEstimator:
         start = previous.palm_center if mode == "ours" and n is not None else det.palm_center
         pose = Pose(start.copy(), rot, previous.angles.copy())
         points = None
-        if mode == "ours" and n is not None:
+        if mode == "ours" and n is not None and rotation is None:
             pose = self.refine_palm(pose, plane_points)
             if rz_forearm is not None:
                 pose.rotation[2] = rz_forearm
