@@ -238,10 +238,14 @@ class HandParser:
         return Parsing(labels=labels, context=ctx, exemplars=exemplars)
 
     @staticmethod
-    def _gaussians(ref: Rendering, classes: np.ndarray):
-        """Prior, mean and covariance of each class's pixel coordinates in F_L^ref (eq. 5)."""
-        rv, ru = np.nonzero(ref.labels)
+    def _gaussians(ref: Rendering, classes: np.ndarray, nonzero=None):
+        """Prior, mean and covariance of each class's pixel coordinates in F_L^ref (eq. 5).
+
+        ``nonzero``: (rows, columns) of the labelled reference pixels, when already known.
+        """
+        rv, ru = np.nonzero(ref.labels) if nonzero is None else nonzero
         rl = ref.labels[rv, ru]
+        ru, rv = ru.astype(float), rv.astype(float)
         n = np.bincount(rl, minlength=8).astype(float)
         su, sv = np.bincount(rl, ru, 8), np.bincount(rl, rv, 8)
         suu, svv, suv = np.bincount(rl, ru * ru, 8), np.bincount(rl, rv * rv, 8), np.bincount(rl, ru * rv, 8)
@@ -259,8 +263,9 @@ class HandParser:
     @staticmethod
     def _log_gauss(uv: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
         inv = np.linalg.inv(cov)
-        x = uv - mean
-        return -0.5 * np.einsum("ni,ij,nj->n", x, inv, x) - 0.5 * np.log(np.linalg.det(cov))
+        x, y = uv[:, 0] - mean[0], uv[:, 1] - mean[1]
+        q = inv[0, 0] * x * x + (inv[0, 1] + inv[1, 0]) * x * y + inv[1, 1] * y * y
+        return -0.5 * q - 0.5 * np.log(np.linalg.det(cov))
 
     def _classify_paper(self, ctx: ParseContext, uv: np.ndarray, use_df: bool):
         """Eq. (5) over the five fingers for the pixels not identified as palm."""
@@ -316,22 +321,48 @@ class HandParser:
         lab = np.full(len(uv), PALM, np.uint8)
         rest = ~ctx.palm
         classes = np.array([PALM, *FINGER_LABELS])
-        stats = self._gaussians(ref, classes)
+        rv, ru = np.nonzero(ref.labels)
+        stats = self._gaussians(ref, classes, (rv, ru))
         if not stats or not rest.any():
             return lab
-        rv, ru = np.nonzero(np.isin(ref.labels, classes))
-        ref_pts = backproject(ru, rv, ref.depth_mm[rv, ru] * 1e-3, self.K)
         ref_lab = ref.labels[rv, ru]
+        part = np.isin(ref_lab, classes)
+        rv, ru, ref_lab = rv[part], ru[part], ref_lab[part]
+        ref_pts = backproject(ru, rv, ref.depth_mm[rv, ru] * 1e-3, self.K)
         present = np.array(sorted(stats))
-        score = np.empty((rest.sum(), len(present)))
         d_max = 4.0 * cfg.nn_sigma_m
         pts = det.points[rest]
+        uv_rest = uv[rest]
+        gauss = np.empty((len(pts), len(present)))                   # eq. (5) alone
         for k, c in enumerate(present):
             prior, mean, cov = stats[c]
-            dist, _ = cKDTree(ref_pts[ref_lab == c]).query(pts, distance_upper_bound=d_max)
-            dist = np.minimum(dist, d_max)
-            score[:, k] = np.log(prior) + self._log_gauss(uv[rest], mean, cov) \
-                - 0.5 * (dist / cfg.nn_sigma_m) ** 2
+            gauss[:, k] = np.log(prior) + self._log_gauss(uv_rest, mean, cov)
+        # The distance term lies in [-pen, 0]. Each pixel's distance to its best part by eq. (5)
+        # alone is measured first; a part whose eq. (5) score cannot beat that pixel's score so
+        # far never wins, and its distance is not needed (the argmax is the same).
+        pen = 0.5 * (d_max / cfg.nn_sigma_m) ** 2
+        score = gauss - pen
+        trees = {}
+
+        def measure(k, sel):             # score of part k at pixels ``sel`` with its distance
+            c = present[k]
+            if c not in trees:
+                part_pts = ref_pts[ref_lab == c]
+                trees[c] = (part_pts.min(0) - d_max, part_pts.max(0) + d_max, cKDTree(part_pts))
+            lo, hi, tree = trees[c]
+            # only points within d_max of the part's bounding box can be nearer than d_max
+            sel = sel[((pts[sel] >= lo) & (pts[sel] <= hi)).all(1)]
+            if sel.size:
+                dist = np.minimum(tree.query(pts[sel], distance_upper_bound=d_max)[0], d_max)
+                score[sel, k] = gauss[sel, k] - 0.5 * (dist / cfg.nn_sigma_m) ** 2
+            return sel
+
+        first = np.argmax(gauss, axis=1)
+        for k in range(len(present)):
+            measure(k, np.flatnonzero(first == k))
+        best = score[np.arange(len(pts)), first]
+        for k in range(len(present)):
+            measure(k, np.flatnonzero((first != k) & (gauss[:, k] > best)))
         lab[rest] = present[np.argmax(score, axis=1)]
         return lab
 
