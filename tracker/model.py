@@ -294,6 +294,13 @@ class HandModel:
             self.lengths[f] = np.asarray(g["lengths"], float) * shape.length_factor(f)
             self.radii[f] = np.asarray(g["radii"], float) * s
         self.slots = {f: finger_angle_slots(f) for f in FINGERS}
+        # the chains as arrays (FINGERS order) for local_transforms
+        self._base_R = np.array([self.base[f][1] for f in FINGERS])
+        self._base_p = np.array([self.base[f][0] for f in FINGERS])
+        self._lengths = np.array([self.lengths[f] for f in FINGERS])
+        self._flex_idx = np.array([[fi for fi, _ in self.slots[f]] for f in FINGERS])
+        self._has_abd = np.array([[ai is not None for _, ai in self.slots[f]] for f in FINGERS])
+        self._abd_idx = np.array([[ai or 0 for _, ai in self.slots[f]] for f in FINGERS])
         self.pieces = self._build_pieces()
 
     @property
@@ -302,23 +309,32 @@ class HandModel:
 
     # ---- kinematics
     def local_transforms(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Bone-to-hand transforms (N_BONES, 4, 4) and joints (21, 3) of a right hand."""
-        bones = np.empty((N_BONES, 4, 4))
+        """Bone-to-hand transforms (N_BONES, 4, 4) and joints (21, 3) of a right hand.
+
+        The five chains at once: joint k of a finger turns by Rz(-abduction) Rx(flexion)
+        (flexion curls toward +z, the palm; abduction toward +x, the thumb side), then its
+        bone runs along its own +y.
+        """
+        a = np.asarray(angles, float)
+        flex, abd = a[self._flex_idx], np.where(self._has_abd, -a[self._abd_idx], 0.0)   # (5, 3)
+        c, s, cz, sz = np.cos(flex), np.sin(flex), np.cos(abd), np.sin(abd)
+        zero = np.zeros_like(c)
+        Rj = np.stack([np.stack([cz, -sz * c, sz * s], -1), np.stack([sz, cz * c, -cz * s], -1),
+                       np.stack([zero, s, c], -1)], -2)                   # (5, 3, 3, 3)
+        R, p = self._base_R, self._base_p
+        bones = np.zeros((N_BONES, 4, 4))
+        bones[:, 3, 3] = 1.0
         bones[0] = np.eye(4)
+        fb = bones[1:].reshape(5, 3, 4, 4)
         joints = np.empty((len(JOINT_NAMES), 3))
         joints[0] = self.wrist
-        for i, f in enumerate(FINGERS):
-            p, R = self.base[f]
-            T = _rigid(R, p)
-            for k, (fi, ai) in enumerate(self.slots[f]):
-                joints[1 + 4 * i + k] = T[:3, 3]
-                Rj = rot_x(angles[fi])                       # flexion curls toward +z (palm)
-                if ai is not None:
-                    Rj = rot_z(-angles[ai]) @ Rj             # abduction toward +x (thumb side)
-                T = T @ _rigid(Rj)
-                bones[1 + 3 * i + k] = T
-                T = T @ _rigid(None, [0.0, self.lengths[f][k], 0.0])
-            joints[4 + 4 * i] = T[:3, 3]
+        fj = joints[1:].reshape(5, 4, 3)
+        for k in range(3):
+            fj[:, k] = p
+            R = R @ Rj[:, k]
+            fb[:, k, :3, :3], fb[:, k, :3, 3] = R, p
+            p = p + R[:, :, 1] * self._lengths[:, k, None]
+        fj[:, 3] = p
         return bones, joints
 
     def global_transform(self, pose: Pose) -> np.ndarray:

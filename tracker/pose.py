@@ -127,34 +127,43 @@ class FingerChains:
             self.c_flex2[i] = r
         self.lo = np.radians(t.lower_deg)[self.free]                          # (5, 3)
         self.hi = np.radians(t.upper_deg)[self.free]
+        # free (f0, a0, f1) -> (f0, a0, a1, f1, f12) with the coupling, per chain
+        self._angle_map = np.zeros((5, 3, 5))
+        self._angle_map[:, 0, 0] = self._angle_map[:, 1, 1] = self._angle_map[:, 2, 3] = 1.0
+        self._angle_map[:, 1, 2] = self.c_abd1
+        self._angle_map[:, 2, 4] = 1.0 + self.c_flex2
+        self._L = self.lengths.T[:, :, None, None]                           # (3, 5, 1, 1)
 
-    def joints(self, free: np.ndarray) -> np.ndarray:
-        """Joint positions (5, B, 4, 3) in the right-hand frame for free angles (5, B, 3).
+    def local_joints(self, free: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Joints 1 to 3 (PIP, DIP, tip) in each finger's base frame, where its MCP is the
+        origin, for free angles (5, B, 3): coordinates x, y, z, each (5, B, 3).
 
         Written out in closed form (no per-candidate matrix products): in the frame of the
         first phalanx the chain is j1 = L0 e_y, then two segments of directions
         (s_a1 cos f, c_a1 cos f, sin f) at f = f1 and f1 + f2.
         """
-        f0, a0, f1 = free[..., 0], free[..., 1], free[..., 2]
-        a1 = a0 * self.c_abd1[:, None]
-        f12 = f1 + f1 * self.c_flex2[:, None]
-        L = self.lengths[:, :, None]
-        sa1, ca1 = np.sin(a1), np.cos(a1)
-        c1, s1, c12, s12 = np.cos(f1), np.sin(f1), np.cos(f12), np.sin(f12)
-        zero = np.zeros_like(f0)
-        # joints in the first phalanx's frame, (5, B, 4, 3)
-        x2, y2, z2 = L[:, 1] * sa1 * c1, L[:, 0] + L[:, 1] * ca1 * c1, L[:, 1] * s1
-        x3, y3, z3 = x2 + L[:, 2] * sa1 * c12, y2 + L[:, 2] * ca1 * c12, z2 + L[:, 2] * s12
-        X = np.stack([zero, zero, x2, x3], -1)
-        Y = np.stack([zero, zero + L[:, 0], y2, y3], -1)
-        Z = np.stack([zero, zero, z2, z3], -1)
+        # the five angles (f0, a0, a1, f1, f12) of each chain, their sines and cosines
+        ang = free @ self._angle_map
+        sn, cs = np.sin(ang), np.cos(ang)
+        sf, sa, sa1, s1, s12 = sn.transpose(2, 0, 1)[..., None]
+        cf, ca, ca1, c1, c12 = cs.transpose(2, 0, 1)[..., None]
+        L0, L1, L2 = self._L
+        # joints 1..3 in the first phalanx's frame (j1 = L0 e_y)
+        X, Y, Z = np.zeros((3,) + ang.shape[:2] + (3,))
+        Y[..., 0] = L0[..., 0]
+        X[..., 1:2], Y[..., 1:2], Z[..., 1:2] = L1 * sa1 * c1, L0 + L1 * ca1 * c1, L1 * s1
+        X[..., 2:] = X[..., 1:2] + L2 * sa1 * c12
+        Y[..., 2:] = Y[..., 1:2] + L2 * ca1 * c12
+        Z[..., 2:] = Z[..., 1:2] + L2 * s12
         # M0 = Rz(-a0) Rx(f0), applied entry by entry
-        ca, sa, cf, sf = (np.cos(a0)[..., None], np.sin(a0)[..., None], np.cos(f0)[..., None],
-                          np.sin(f0)[..., None])
-        px = ca * X + sa * cf * Y - sa * sf * Z
-        py = -sa * X + ca * cf * Y - ca * sf * Z
-        pz = sf * Y + cf * Z
-        local = np.stack([px, py, pz], -1)                              # (5, B, 4, 3)
+        saY, saZ = sa * Y, sa * Z
+        return ca * X + cf * saY - sf * saZ, -sa * X + ca * (cf * Y - sf * Z), sf * Y + cf * Z
+
+    def joints(self, free: np.ndarray) -> np.ndarray:
+        """Joint positions (5, B, 4, 3) in the right-hand frame for free angles (5, B, 3)."""
+        x, y, z = self.local_joints(free)
+        local = np.zeros(x.shape[:2] + (4, 3))
+        local[:, :, 1:] = np.stack([x, y, z], -1)                       # the MCP at the origin
         return np.einsum("fij,fbkj->fbki", self.base_R, local) + self.base_p[:, None, None]
 
     def reach(self, target: np.ndarray, samples: int = 96) -> np.ndarray:
@@ -190,20 +199,30 @@ class FingerChains:
         return np.asarray(angles)[self.free]
 
 
-def _segment_distance(points: np.ndarray, joints: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Distance of points (5, N, 3) to the model phalanx surfaces, for joints (5, B, 4, 3).
+class _ChainSegments:
+    """The three tapered phalanx segments of each chain (radii (5, 4), lengths (5, 3)), for
+    point-to-surface distances of many candidate chains at once."""
 
-    Returns (5, B, N): distance to the nearest of the three tapered segments minus its radius.
-    """
-    a = joints[:, :, :3, None, :]                     # (5, B, 3, 1, 3)
-    ab = joints[:, :, 1:, None, :] - a
-    ap = points[:, None, None, :, :] - a              # (5, B, 3, N, 3)
-    ab2 = np.einsum("fbsik,fbsik->fbsi", ab, ab)
-    t = np.clip(np.einsum("fbsnk,fbsik->fbsn", ap, ab) / np.maximum(ab2, 1e-12), 0.0, 1.0)
-    e = ap - t[..., None] * ab
-    d = np.sqrt(np.einsum("fbsnk,fbsnk->fbsn", e, e))
-    r = radii[:, None, :3, None] * (1 - t) + radii[:, None, 1:, None] * t
-    return np.min(np.abs(d - r), axis=2)
+    def __init__(self, radii: np.ndarray, lengths: np.ndarray):
+        self.r0 = radii[:, None, :3, None]                       # (5, 1, 3, 1)
+        self.dr = (radii[:, 1:] - radii[:, :3])[:, None, :, None]
+        self.inv_l2 = 1.0 / np.maximum(lengths * lengths, 1e-12)[:, None, :, None]
+        self.l2 = (lengths * lengths)[:, None, :, None]
+
+    def distance(self, p, origin: float, joints):
+        """Distance (5, B, N) of points ``p`` (components (3, 5, 1, 1, N)) to the surfaces of
+        the chains from ``origin`` (the MCP, 0 in the base frame) through the next three
+        ``joints`` (components (3, 5, B, 3)): the nearest of the three segments, minus its
+        radius."""
+        a = np.concatenate([np.full(joints.shape[:3] + (1,), origin), joints[..., :2]], -1)
+        ab = (joints - a)[..., None]                             # (3, 5, B, 3, 1)
+        ap = p - a[..., None]                                    # (3, 5, B, 3, N)
+        dot = ap[0] * ab[0] + ap[1] * ab[1] + ap[2] * ab[2]
+        t = np.clip(dot * self.inv_l2, 0.0, 1.0)
+        # |ap - t ab|^2, with |ab| the (fixed) segment length
+        d2 = ap[0] * ap[0] + ap[1] * ap[1] + ap[2] * ap[2] - t * (2.0 * dot - t * self.l2)
+        d = np.sqrt(np.maximum(d2, 0.0))
+        return np.min(np.abs(d - (self.r0 + self.dr * t)), axis=2)
 
 
 # --------------------------------------------------------------------------- the estimator
@@ -302,35 +321,52 @@ class PoseEstimator:
         w_prior = cfg.prior_weight
         Rc = R * self._mirror[None, :]                       # hand frame -> camera (mirrored)
         K = self.K
-        seg_t = np.asarray(cfg.free_space_samples)           # positions along segments 2 and 3
+        seg_t = np.asarray(cfg.free_space_samples)[:, None]  # positions along segments 2 and 3
+        # everything in each finger's base frame (its MCP at the origin), where the chains are
+        # computed: targets, points, and the map of the free-space samples to the camera
+        bR, bp = ch.base_R, ch.base_p
+        tgt_b = np.moveaxis(np.einsum("fji,fj->fi", bR, tgt - bp), -1, 0)[..., None]   # (3, 5, 1)
+        if pts is not None:
+            pts_b = np.einsum("fji,fnj->ifn", bR, pts - bp[:, None])[:, :, None, None]  # (3, 5, 1, 1, N)
+            w_valid = np.where(valid, w_pts[:, None], 0.0)[:, :, None]               # (5, N, 1)
+            segments = _ChainSegments(ch.radii, ch.lengths)
+        to_cam = np.swapaxes(Rc @ bR, 1, 2)                  # (5, 3, 3), rows times it
+        cam_0 = (bp @ Rc.T + pose.palm_center)[:, None]      # (5, 1, 3)
+        if depth_mm is not None:
+            H, W = depth_mm.shape
+            depth_flat = depth_mm.ravel()
 
-        def free_space(J: np.ndarray) -> np.ndarray:         # (5, B, 4, 3) -> (5, B)
-            a, b = J[:, :, 1:3], J[:, :, 2:4]                # segments 2 and 3 (PIP.., DIP..)
-            S = a[:, :, :, None] + (b - a)[:, :, :, None] * seg_t[None, None, None, :, None]
-            P = S.reshape(5, -1, 3) @ Rc.T + pose.palm_center
-            z = -P[..., 2]
-            u, v = np.moveaxis(np.round(project(P, K)).astype(int), -1, 0)
-            inside = (u >= 0) & (u < depth_mm.shape[1]) & (v >= 0) & (v < depth_mm.shape[0])
-            d_obs = np.where(inside, depth_mm[np.clip(v, 0, depth_mm.shape[0] - 1),
-                                              np.clip(u, 0, depth_mm.shape[1] - 1)], 0.0)
+        def free_space(x, y, z) -> np.ndarray:               # local joints -> (5, B)
+            B = x.shape[1]
+            J = np.stack([x, y, z], -1)                      # (5, B, 3, 3): PIP, DIP, tip
+            a = J[:, :, :2, None]                            # segments 2 and 3 (PIP.., DIP..)
+            S = a + (J[:, :, 1:, None] - a) * seg_t
+            P = S.reshape(5, -1, 3) @ to_cam + cam_0
+            d = -P[..., 2]
+            u = np.round(K.cx + K.fx * P[..., 0] / d).astype(int)
+            v = np.round(K.cy - K.fy * P[..., 1] / d).astype(int)
+            inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+            d_obs = np.where(inside, depth_flat.take(np.clip(v, 0, H - 1) * W + np.clip(u, 0, W - 1)), 0.0)
             # in front of the observed surface by more than the margin (or over a far
             # background); no reading is not evidence (dropouts)
-            gap = np.where(d_obs > 0, d_obs - z * 1e3 - cfg.free_space_margin_mm, 0.0)
+            gap = np.where(d_obs > 0, d_obs - d * 1e3 - cfg.free_space_margin_mm, 0.0)
             bad = np.clip(gap / cfg.free_space_margin_mm, 0.0, 1.0)
-            return bad.reshape(5, J.shape[1], -1).mean(-1)
+            return bad.reshape(5, B, -1).mean(-1)
 
         def cost(cand: np.ndarray, tip: np.ndarray = has_tip) -> np.ndarray:   # (5, B, 3) -> (5, B)
-            J = ch.joints(cand)
-            c = np.where(tip[:, None], ((J[:, :, 3] - tgt[:, None]) ** 2).sum(-1), 0.0)  # eq. (9)
+            x, y, z = ch.local_joints(cand)
+            dx, dy, dz = x[..., 2] - tgt_b[0], y[..., 2] - tgt_b[1], z[..., 2] - tgt_b[2]
+            c = np.where(tip[:, None], dx * dx + dy * dy + dz * dz, 0.0)           # eq. (9)
             if pts is not None and use_pts.any():
-                d = _segment_distance(pts, J, ch.radii)
-                d = np.minimum(d, cfg.point_truncation_m) ** 2
-                c = c + w_pts[:, None] * np.where(valid[:, None, :], d, 0.0).sum(-1)
-            if depth_mm is not None and cfg.free_space_weight > 0:
+                d = segments.distance(pts_b, 0.0, np.stack([x, y, z]))
+                d = np.minimum(d, cfg.point_truncation_m)
+                c = c + (d * d @ w_valid)[..., 0]
+            if depth_mm is not None and cfg.free_space_weight > 0 and not tip.all():
                 # only for chains fitted without a tip: a believed tip already places the
                 # finger, and the term would only add the silhouette's noise to it
-                c = c + np.where(tip, 0.0, cfg.free_space_weight)[:, None] * free_space(J)
-            return c + w_prior * ((cand - free0[:, None]) ** 2).sum(-1)
+                c = c + np.where(tip, 0.0, cfg.free_space_weight)[:, None] * free_space(x, y, z)
+            dc = cand - free0[:, None]
+            return c + w_prior * (dc * dc).sum(-1)
 
         steps = np.radians(np.asarray(cfg.ccd_steps_deg, float))
         steps = np.concatenate([-steps[::-1], [0.0], steps])
