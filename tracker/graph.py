@@ -66,7 +66,16 @@ class PixelGraph:
     def geodesic(self, source: int, limit: float = np.inf, weights: np.ndarray | None = None,
                  return_predecessors: bool = False):
         """Dijkstra distances (m) from vertex ``source`` to every vertex (inf beyond ``limit``)."""
-        return dijkstra(self.matrix(weights), directed=False, indices=source, limit=limit,
+        if weights is not None:
+            return dijkstra(self.matrix(weights), directed=False, indices=source, limit=limit,
+                            return_predecessors=return_predecessors)
+        # both directions straight from the neighbour table (no symmetrizing in the search)
+        valid = self.neighbours >= 0
+        indptr = np.zeros(len(self.pixels) + 1, np.int32)
+        np.cumsum(valid.sum(1), out=indptr[1:])
+        m = sp.csr_matrix((self.lengths8[valid], self.neighbours[valid], indptr),
+                          shape=(len(self.pixels),) * 2)
+        return dijkstra(m, directed=True, indices=source, limit=limit,
                         return_predecessors=return_predecessors)
 
 

@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 from .camera import Intrinsics, backproject, project
 from .config import ParseConfig
 from .detect import Detection
-from .graph import pixel_graph
+from .graph import point_graph
 from .model import LABELS, HandModel, Pose, euler_to_matrix, matrix_to_euler
 from .render import Renderer, Rendering
 
@@ -163,14 +163,10 @@ class HandParser:
         # palm pixel runs over the palm; paths through the fingers are longer anyway)
         geo = np.full(len(v), np.inf)
         if cand.any():
-            pts_img = np.zeros(det.mask.shape + (3,))
-            pts_img[v[cand], u[cand]] = det.points[cand]
-            cmask = np.zeros(det.mask.shape, bool)
-            cmask[v[cand], u[cand]] = True
-            graph = pixel_graph(cmask, pts_img, cfg.edge_max_m)
-            g = graph.geodesic(graph.nearest_vertex(det.palm_px),
-                               limit=cfg.palm_geodesic_m * self.model.shape.scale)
-            geo[cand] = g[graph.index[v[cand], u[cand]]]
+            # (the detection's pixels are in row-major order: vertex i is candidate i)
+            graph = point_graph(det.pixels[cand], det.points[cand], det.mask.shape, cfg.edge_max_m)
+            geo[cand] = graph.geodesic(graph.nearest_vertex(det.palm_px),
+                                       limit=cfg.palm_geodesic_m * self.model.shape.scale)
         palm = cand & (geo < cfg.palm_geodesic_m * self.model.shape.scale)
         # beyond the paper: the bit of wrist left before the forearm cut, where the reference
         # shows forearm at the same depth, is forearm (not a finger) in every mode
