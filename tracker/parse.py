@@ -26,7 +26,7 @@ from .config import ParseConfig
 from .detect import Detection
 from .graph import point_graph
 from .model import LABELS, HandModel, Pose, euler_to_matrix, matrix_to_euler
-from .render import Renderer, Rendering
+from .render import Renderer, Rendering, render_window
 
 MODES = ("paper", "no-df", "ours")
 PALM = LABELS["palm"]
@@ -184,10 +184,23 @@ class HandParser:
 
     def _reference(self, verts: np.ndarray) -> Rendering:
         """F_D^ref and F_L^ref of the aligned skin ``verts`` at the camera's resolution."""
-        r = self.renderer.render(None, with_points=False, vertices=verts)
         s = self.cfg.reference_downscale
         if s == 1:
-            return r
+            # only the window of the image the model covers is rendered (and read back)
+            uv = project(verts[verts[:, 2] < -1e-3], self.K)
+            if not len(uv) or not np.isfinite(uv).all():
+                return self.renderer.render(None, with_points=False, vertices=verts)
+            lo, hi = np.floor(uv.min(0)), np.ceil(uv.max(0))
+            if (hi < 0).any() or lo[0] >= self.K.width or lo[1] >= self.K.height:
+                window = (0, 0, 32, 32)                        # out of view: an empty window
+            else:
+                window = render_window(uv, self.K)
+            r = self.renderer.render(None, with_points=False, vertices=verts, window=window)
+            u0, v0, w, h = window
+            depth = np.zeros((self.K.height, self.K.width), np.float32)
+            labels = np.zeros((self.K.height, self.K.width), np.uint8)
+            depth[v0:v0 + h, u0:u0 + w], labels[v0:v0 + h, u0:u0 + w] = r.depth_mm, r.labels
+            return Rendering(depth_mm=depth, labels=labels, points=r.points, pixels=r.pixels)
         size = (self.K.width, self.K.height)
         return Rendering(depth_mm=cv2.resize(r.depth_mm, size, interpolation=cv2.INTER_NEAREST),
                          labels=cv2.resize(r.labels, size, interpolation=cv2.INTER_NEAREST),

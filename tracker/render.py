@@ -77,6 +77,21 @@ class Rendering:
     pixels: np.ndarray     # (N, 2) their (row, column)
 
 
+def render_window(uv: np.ndarray, K: Intrinsics, margin: int = 2, quantum: int = 32) -> tuple:
+    """The window (u0, v0, width, height) of the image holding the pixels ``uv`` (N, 2), with
+    ``margin`` pixels around; sizes are whole multiples of ``quantum`` (the framebuffer is only
+    made again when the size changes), and the window lies inside the image."""
+    lo = np.floor(uv.min(0)).astype(int) - margin
+    hi = np.ceil(uv.max(0)).astype(int) + margin + 1
+    out = []
+    for a, b, size in ((lo[0], hi[0], K.width), (lo[1], hi[1], K.height)):
+        a, b = max(a, 0), min(b, size)
+        n = min(size, max(quantum, -(-(b - a) // quantum) * quantum))
+        a = min(max(0, a - (n - (b - a)) // 2), size - n)
+        out.append((a, n))
+    return out[0][0], out[1][0], out[0][1], out[1][1]
+
+
 class Renderer:
     """Reusable offscreen renderer of a :class:`HandModel` seen by a camera ``intrinsics``.
 
@@ -152,17 +167,26 @@ class Renderer:
 
     # ---- rendering
     def render(self, pose: Pose | None, with_points: bool = True,
-               vertices: np.ndarray | None = None) -> Rendering:
+               vertices: np.ndarray | None = None, window: tuple | None = None) -> Rendering:
         """Depth (mm), labels and point cloud of ``pose``.
 
         ``vertices`` (the model's posed skin, camera frame) may be given instead of a pose,
-        when the caller already has them.
+        when the caller already has them. ``window`` (u0, v0, width, height) renders only
+        that part of the image (the images returned are of the window's size); see
+        :func:`render_window`.
         """
         self._upload_pose(pose, vertices)
+        K = self.intrinsics
+        u0, v0, w, h = window or (0, 0, K.width, K.height)
+        cam, gl = self._camera, self._gl
+        cam.cx, cam.cy = K.cx + 0.5 - u0, K.cy + 0.5 - v0       # see pyrender_camera
+        gl.viewport_width, gl.viewport_height = w, h
         flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.SKIP_CULL_FACES
-        color, depth = self._gl.render(self.scene, flags=flags)
+        color, depth = gl.render(self.scene, flags=flags)
         labels = ((color[..., 0].astype(np.uint16) + LABEL_STEP // 2) // LABEL_STEP).astype(np.uint8)
         depth_mm = (depth * 1000.0).astype(np.float32)
+        if with_points and window is not None:
+            raise ValueError("points are only given for whole-image renderings")
         if with_points:
             points, pixels = depth_to_points(depth_mm, self.intrinsics, mask=labels > 0)
         else:
