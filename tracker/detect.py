@@ -57,6 +57,16 @@ def depth_steps(depth_mm: np.ndarray, valid: np.ndarray, jump_mm: float) -> np.n
     return step
 
 
+def _median(x: np.ndarray):
+    """np.median of a 1D array without NaNs, the same value (np.median costs ~0.1 ms a call)."""
+    n = len(x)
+    k = n // 2
+    if n % 2:
+        return np.partition(x, k)[k]
+    p = np.partition(x, (k - 1, k))
+    return (p[k - 1] + p[k]) / 2          # in x's dtype, as np.mean of the two
+
+
 def pixel_area_m2(depth_mm: np.ndarray, K: Intrinsics) -> np.ndarray:
     """Metric area each pixel covers at its depth."""
     z = depth_mm * 1e-3
@@ -220,12 +230,12 @@ class HandDetector:
         # readings (the paper's "hand is the nearest object"); within palm_band in depth and a
         # hand's reach in 3D of that anchor
         anchor_z = z0
-        sv, su = np.nonzero(obj & (d < z0 + cfg.jump_mm))
         if prediction is not None and self._last_depth > 0:
             anchor_z = max(z0, self._last_depth - 0.5 * cfg.palm_band_m * 1e3)
             su, sv = np.array([prediction[0]]), np.array([prediction[1]])
             seed = backproject(su, sv, np.array([self._last_depth * 1e-3]), K).mean(0)
         else:
+            sv, su = np.nonzero(obj & (d < z0 + cfg.jump_mm))
             seed = backproject(su, sv, d[sv, su] * 1e-3, K).mean(0)
         near = obj & (d < anchor_z + cfg.palm_band_m * 1e3)
         # pixels without a reading (dropouts along the hand's own depth steps) are filled when
@@ -271,22 +281,30 @@ class HandDetector:
         is_peak = (dt >= cv2.dilate(dt, np.ones((k, k), np.uint8))) & (dt > cfg.peak_ratio * dt.max())
         for p in zip(*np.nonzero(is_peak)):
             peaks.setdefault(p, 0.0)
+        # finger pixels in the ring of 1.1 to 4 radii around each candidate, all at once
+        pk = np.array(list(peaks))                                          # (P, 2) (v, u)
+        r_pk = dt[pk[:, 0], pk[:, 1]].astype(float)[:, None]
+        dist_all = np.hypot(tu[None] - pk[:, 1:], tv[None] - pk[:, :1])     # (P, T)
+        ring_all = (dist_all > 1.1 * r_pk) & (dist_all < 4.0 * r_pk)
+        fingers_all = ring_all.sum(1) / (np.pi * r_pk[:, 0] ** 2)
         best, best_score = None, -1.0
-        for (pv, pu), bonus in peaks.items():
-            r_px = float(dt[pv, pu])
-            dist = np.hypot(tu - pu, tv - pv)
-            fingers = ((dist > 1.1 * r_px) & (dist < 4.0 * r_px)).sum() / (np.pi * r_px ** 2)
+        for i, ((pv, pu), bonus) in enumerate(peaks.items()):
+            fingers = fingers_all[i]
             score = min(fingers, 1.0) + bonus
             if score > best_score:
-                best, best_score, best_fingers, local = (pv, pu), score, fingers, bonus > 0
-                ring = (dist > 1.1 * r_px) & (dist < 4.0 * r_px)
-                finger_dir = np.stack([tu[ring] - pu, tv[ring] - pv], 1) / np.maximum(dist[ring, None], 1e-9)
+                best, best_score, best_fingers, local, best_i = (pv, pu), score, fingers, bonus > 0, i
         pv, pu = best
+        ring, dist = ring_all[best_i], dist_all[best_i]
+        finger_dir = np.stack([tu[ring] - pu, tv[ring] - pv], 1) / np.maximum(dist[ring, None], 1e-9)
         r_px = float(dt[pv, pu])
         out.update(pu=pu + ox, pv=pv + oy, r_px=r_px, local=local, fingers=float(best_fingers),
                    finger_dir=finger_dir.mean(0) if len(finger_dir) else np.zeros(2))
-        disk = self._disk(d.shape, pu, pv, 0.5 * r_px) & obj
-        z = float(np.median(d[disk])) if disk.any() else float(d[pv, pu])
+        # median depth over the disk of half the radius (cut to the disk's own box)
+        rr = max(1, int(round(0.5 * r_px)))
+        cu, cv_ = int(round(pu)), int(round(pv))
+        sub = (slice(max(0, cv_ - rr), cv_ + rr + 1), slice(max(0, cu - rr), cu + rr + 1))
+        disk = self._disk(d[sub].shape, cu - sub[1].start, cv_ - sub[0].start, rr) & obj[sub]
+        z = float(_median(d[sub][disk])) if disk.any() else float(d[pv, pu])
         r_m = r_px * z * 1e-3 / K.fx
         lo, hi = (x * self.scale for x in cfg.palm_radius_m)
         out.update(z=z, r_m=r_m)
