@@ -44,9 +44,34 @@ class ParseContext:
     forearm: np.ndarray        # (N,) bool, wrist pixels before the cut (reference forearm)
     geodesic: np.ndarray       # (N,) geodesic distance from the palm centre over the palm
                                # candidates (m; inf elsewhere)
-    lines: np.ndarray          # (M, 4) feature lines (u0, v0, u1, v1)
-    signs: np.ndarray          # (N, M) int8, D_F of every hand pixel (eq. 3)
+    cfg: ParseConfig
     timing: dict = field(default_factory=dict)
+    _lines: np.ndarray | None = None
+    _signs: np.ndarray | None = None
+
+    # the feature lines and D_F are only needed by the paper's classifier: made when first used
+    @property
+    def lines(self) -> np.ndarray:
+        """(M, 4) feature lines A_F (u0, v0, u1, v1)."""
+        if self._lines is None:
+            t = time.perf_counter()
+            self._lines = feature_lines(self.det.mask, self.det, self.cfg)
+            self.timing["lines"] = self.timing.get("lines", 0.0) + (time.perf_counter() - t) * 1e3
+        return self._lines
+
+    @property
+    def signs(self) -> np.ndarray:
+        """(N, M) int8, D_F of every hand pixel (eq. 3); 0 on the palm."""
+        if self._signs is None:
+            lines = self.lines
+            t = time.perf_counter()
+            v, u = self.det.pixels.T
+            rest = ~self.palm
+            self._signs = np.zeros((len(u), len(lines)), np.int8)
+            self._signs[rest] = sign_vectors(np.stack([u[rest], v[rest]], 1).astype(np.float32),
+                                             lines.astype(np.float32), self.cfg.line_span_margin)
+            self.timing["lines"] += (time.perf_counter() - t) * 1e3
+        return self._signs
 
 
 @dataclass
@@ -147,7 +172,8 @@ class HandParser:
 
     # ---- shared part
     def prepare(self, det: Detection, ref_pose: Pose) -> ParseContext:
-        """ICP, reference rendering, palm criteria and feature lines for one frame."""
+        """ICP, reference rendering and palm criteria for one frame (the feature lines follow
+        when first asked for)."""
         cfg, K = self.cfg, self.K
         timing = {}
         t0 = time.perf_counter()
@@ -172,15 +198,9 @@ class HandParser:
         # shows forearm at the same depth, is forearm (not a finger) in every mode
         forearm = (ref.labels[v, u] == LABELS["forearm"]) & (dz < cfg.palm_depth_mm) & ~palm
         t3 = time.perf_counter()
-        lines = feature_lines(det.mask, det, cfg)
-        signs = np.zeros((len(u), len(lines)), np.int8)
-        signs[~palm] = sign_vectors(np.stack([u[~palm], v[~palm]], 1).astype(np.float32),
-                                    lines.astype(np.float32), cfg.line_span_margin)
-        t4 = time.perf_counter()
-        timing.update(icp=(t1 - t0) * 1e3, reference=(t2 - t1) * 1e3, palm=(t3 - t2) * 1e3,
-                      lines=(t4 - t3) * 1e3)
+        timing.update(icp=(t1 - t0) * 1e3, reference=(t2 - t1) * 1e3, palm=(t3 - t2) * 1e3)
         return ParseContext(det=det, pose=pose, reference=ref, palm=palm, forearm=forearm, geodesic=geo,
-                            lines=lines, signs=signs, timing=timing)
+                            cfg=cfg, timing=timing)
 
     def _reference(self, verts: np.ndarray) -> Rendering:
         """F_D^ref and F_L^ref of the aligned skin ``verts`` at the camera's resolution."""
