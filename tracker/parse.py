@@ -241,7 +241,8 @@ class HandParser:
         dst = det.points[::cfg.icp_target_stride]
         if len(dst) < 20 or len(src) < 20:
             return ref_pose.copy(), verts
-        R, t = icp(src, cKDTree(dst), dst, cfg.icp_iterations, cfg.icp_max_pair_m)
+        tree = cKDTree(dst, balanced_tree=False, compact_nodes=False)   # (quicker to build)
+        R, t = icp(src, tree, dst, cfg.icp_iterations, cfg.icp_max_pair_m)
         out = ref_pose.copy()
         out.rotation = matrix_to_euler(R @ euler_to_matrix(*ref_pose.rotation))
         out.palm_center = R @ ref_pose.palm_center + t
@@ -377,7 +378,8 @@ class HandParser:
             c = present[k]
             if c not in trees:
                 part_pts = ref_pts[ref_lab == c]
-                trees[c] = (part_pts.min(0) - d_max, part_pts.max(0) + d_max, cKDTree(part_pts))
+                trees[c] = (part_pts.min(0) - d_max, part_pts.max(0) + d_max,
+                            cKDTree(part_pts, balanced_tree=False, compact_nodes=False))
             lo, hi, tree = trees[c]
             # only points within d_max of the part's bounding box can be nearer than d_max
             sel = sel[((pts[sel] >= lo) & (pts[sel] <= hi)).all(1)]
