@@ -134,9 +134,10 @@ class FingerChains:
         self._angle_map[:, 2, 4] = 1.0 + self.c_flex2
         self._L = self.lengths.T[:, :, None, None]                           # (3, 5, 1, 1)
 
-    def local_joints(self, free: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def local_joints(self, free: np.ndarray) -> np.ndarray:
         """Joints 1 to 3 (PIP, DIP, tip) in each finger's base frame, where its MCP is the
-        origin, for free angles (5, B, 3): coordinates x, y, z, each (5, B, 3).
+        origin, for free angles (5, B, 3): an array (3, 5, B, 3) of (coordinate, chain,
+        candidate, joint).
 
         Written out in closed form (no per-candidate matrix products): in the frame of the
         first phalanx the chain is j1 = L0 e_y, then two segments of directions
@@ -149,21 +150,26 @@ class FingerChains:
         cf, ca, ca1, c1, c12 = cs.transpose(2, 0, 1)[..., None]
         L0, L1, L2 = self._L
         # joints 1..3 in the first phalanx's frame (j1 = L0 e_y)
-        X, Y, Z = np.zeros((3,) + ang.shape[:2] + (3,))
+        Q = np.zeros((3,) + ang.shape[:2] + (3,))
+        X, Y, Z = Q
         Y[..., 0] = L0[..., 0]
         X[..., 1:2], Y[..., 1:2], Z[..., 1:2] = L1 * sa1 * c1, L0 + L1 * ca1 * c1, L1 * s1
         X[..., 2:] = X[..., 1:2] + L2 * sa1 * c12
         Y[..., 2:] = Y[..., 1:2] + L2 * ca1 * c12
         Z[..., 2:] = Z[..., 1:2] + L2 * s12
         # M0 = Rz(-a0) Rx(f0), applied entry by entry
+        out = np.empty_like(Q)
         saY, saZ = sa * Y, sa * Z
-        return ca * X + cf * saY - sf * saZ, -sa * X + ca * (cf * Y - sf * Z), sf * Y + cf * Z
+        out[0] = ca * X + cf * saY - sf * saZ
+        out[1] = -sa * X + ca * (cf * Y - sf * Z)
+        out[2] = sf * Y + cf * Z
+        return out
 
     def joints(self, free: np.ndarray) -> np.ndarray:
         """Joint positions (5, B, 4, 3) in the right-hand frame for free angles (5, B, 3)."""
-        x, y, z = self.local_joints(free)
-        local = np.zeros(x.shape[:2] + (4, 3))
-        local[:, :, 1:] = np.stack([x, y, z], -1)                       # the MCP at the origin
+        J = self.local_joints(free)
+        local = np.zeros(J.shape[1:3] + (4, 3))
+        local[:, :, 1:] = J.transpose(1, 2, 3, 0)                       # the MCP at the origin
         return np.einsum("fij,fbkj->fbki", self.base_R, local) + self.base_p[:, None, None]
 
     def reach(self, target: np.ndarray, samples: int = 96) -> np.ndarray:
@@ -321,7 +327,7 @@ class PoseEstimator:
         w_prior = cfg.prior_weight
         Rc = R * self._mirror[None, :]                       # hand frame -> camera (mirrored)
         K = self.K
-        seg_t = np.asarray(cfg.free_space_samples)[:, None]  # positions along segments 2 and 3
+        seg_t = np.asarray(cfg.free_space_samples, float)   # positions along segments 2 and 3
         # everything in each finger's base frame (its MCP at the origin), where the chains are
         # computed: targets, points, and the map of the free-space samples to the camera
         bR, bp = ch.base_R, ch.base_p
@@ -330,21 +336,20 @@ class PoseEstimator:
             pts_b = np.einsum("fji,fnj->ifn", bR, pts - bp[:, None])[:, :, None, None]  # (3, 5, 1, 1, N)
             w_valid = np.where(valid, w_pts[:, None], 0.0)[:, :, None]               # (5, N, 1)
             segments = _ChainSegments(ch.radii, ch.lengths)
-        to_cam = np.swapaxes(Rc @ bR, 1, 2)                  # (5, 3, 3), rows times it
-        cam_0 = (bp @ Rc.T + pose.palm_center)[:, None]      # (5, 1, 3)
+        to_cam = Rc @ bR                                     # (5, 3, 3), times columns
+        cam_0 = (bp @ Rc.T + pose.palm_center)[:, :, None]   # (5, 3, 1)
         if depth_mm is not None:
             H, W = depth_mm.shape
             depth_flat = depth_mm.ravel()
 
-        def free_space(x, y, z) -> np.ndarray:               # local joints -> (5, B)
-            B = x.shape[1]
-            J = np.stack([x, y, z], -1)                      # (5, B, 3, 3): PIP, DIP, tip
-            a = J[:, :, :2, None]                            # segments 2 and 3 (PIP.., DIP..)
-            S = a + (J[:, :, 1:, None] - a) * seg_t
-            P = S.reshape(5, -1, 3) @ to_cam + cam_0
-            d = -P[..., 2]
-            u = np.round(K.cx + K.fx * P[..., 0] / d).astype(int)
-            v = np.round(K.cy - K.fy * P[..., 1] / d).astype(int)
+        def free_space(J: np.ndarray) -> np.ndarray:        # local joints (3, 5, B, 3) -> (5, B)
+            B = J.shape[2]
+            a = J[..., :2, None]                             # segments 2 and 3 (PIP.., DIP..)
+            S = (a + (J[..., 1:, None] - a) * seg_t).reshape(3, 5, -1)
+            P = to_cam @ S.transpose(1, 0, 2) + cam_0        # (5, 3, B * 4)
+            d = -P[:, 2]
+            u = np.round(K.cx + K.fx * P[:, 0] / d).astype(int)
+            v = np.round(K.cy - K.fy * P[:, 1] / d).astype(int)
             inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
             d_obs = np.where(inside, depth_flat.take(np.clip(v, 0, H - 1) * W + np.clip(u, 0, W - 1)), 0.0)
             # in front of the observed surface by more than the margin (or over a far
@@ -354,17 +359,17 @@ class PoseEstimator:
             return bad.reshape(5, B, -1).mean(-1)
 
         def cost(cand: np.ndarray, tip: np.ndarray = has_tip) -> np.ndarray:   # (5, B, 3) -> (5, B)
-            x, y, z = ch.local_joints(cand)
-            dx, dy, dz = x[..., 2] - tgt_b[0], y[..., 2] - tgt_b[1], z[..., 2] - tgt_b[2]
-            c = np.where(tip[:, None], dx * dx + dy * dy + dz * dz, 0.0)           # eq. (9)
+            J = ch.local_joints(cand)
+            e = J[..., 2] - tgt_b
+            c = np.where(tip[:, None], (e * e).sum(0), 0.0)                      # eq. (9)
             if pts is not None and use_pts.any():
-                d = segments.distance(pts_b, 0.0, np.stack([x, y, z]))
+                d = segments.distance(pts_b, 0.0, J)
                 d = np.minimum(d, cfg.point_truncation_m)
                 c = c + (d * d @ w_valid)[..., 0]
             if depth_mm is not None and cfg.free_space_weight > 0 and not tip.all():
                 # only for chains fitted without a tip: a believed tip already places the
                 # finger, and the term would only add the silhouette's noise to it
-                c = c + np.where(tip, 0.0, cfg.free_space_weight)[:, None] * free_space(x, y, z)
+                c = c + np.where(tip, 0.0, cfg.free_space_weight)[:, None] * free_space(J)
             dc = cand - free0[:, None]
             return c + w_prior * (dc * dc).sum(-1)
 
