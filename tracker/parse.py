@@ -85,10 +85,13 @@ class Parsing:
 
 def kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rotation R and translation t minimizing sum |R src + t - dst|^2."""
-    cs, cd = src.mean(0), dst.mean(0)
+    cs, cd = src.sum(0) / len(src), dst.sum(0) / len(dst)        # (np.mean, without its overhead)
     U, _, Vt = np.linalg.svd((src - cs).T @ (dst - cd))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R = Vt.T @ D @ U.T
+    V, Ut = Vt.T, U.T
+    M = V @ Ut
+    det = M[0, 0] * (M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1]) - M[0, 1] * (M[1, 0] * M[2, 2] - M[1, 2] * M[2, 0]) \
+        + M[0, 2] * (M[1, 0] * M[2, 1] - M[1, 1] * M[2, 0])
+    R = (V * np.array([1.0, 1.0, np.sign(det)])) @ Ut             # V diag(1, 1, sign det) U^T
     return R, cd - R @ cs
 
 
