@@ -196,9 +196,10 @@ class HandDetector:
                                                                 connectivity=8)
             areas = np.bincount(lab.ravel(), weights=area.ravel(), minlength=n)
             areas[0] = 0.0
-            big = np.flatnonzero(areas >= cfg.min_area_m2 * self.scale ** 2)
+            is_big = areas >= cfg.min_area_m2 * self.scale ** 2
+            big = np.flatnonzero(is_big)
             seeds = band & (d < z0 + cfg.jump_mm)
-            if not np.isin(lab[seeds], big).any():      # the nearest readings are specks
+            if not is_big[lab[seeds]].any():            # the nearest readings are specks
                 gone = (np.isin(lab, np.unique(lab[seeds])) & (lab > 0)) | seeds
                 avail &= ~gone
                 flat &= ~gone
