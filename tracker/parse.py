@@ -168,7 +168,7 @@ class HandParser:
         self.cfg = config
         s = config.reference_downscale
         self._ref_K = intrinsics if s == 1 else intrinsics.scaled(intrinsics.width // s, intrinsics.height // s)
-        self.renderer = Renderer(self._ref_K, model)
+        self.renderer = Renderer(self._ref_K, model, cull=True)
 
     def close(self) -> None:
         self.renderer.close()

@@ -103,12 +103,17 @@ class Renderer:
         Distance of a fronto-parallel wall behind the hand (label 0); ``None`` for no wall.
     znear, zfar : float
         Clipping planes in metres.
+    cull : bool
+        Skip the triangles facing away from the camera (the skin pieces are closed and
+        outward-wound, so the picture is the same; faster on a software rasterizer).
     """
 
     def __init__(self, intrinsics: Intrinsics, model: HandModel | None = None,
-                 background_mm: float | None = None, znear: float = 0.05, zfar: float = 12.0):
+                 background_mm: float | None = None, znear: float = 0.05, zfar: float = 12.0,
+                 cull: bool = False):
         self.intrinsics = intrinsics
         self.background_mm = background_mm
+        self._flags = pyrender.RenderFlags.FLAT | (0 if cull else pyrender.RenderFlags.SKIP_CULL_FACES)
         K = intrinsics
         self._camera = pyrender_camera(K, znear, zfar)
         try:
@@ -181,8 +186,7 @@ class Renderer:
         cam, gl = self._camera, self._gl
         cam.cx, cam.cy = K.cx + 0.5 - u0, K.cy + 0.5 - v0       # see pyrender_camera
         gl.viewport_width, gl.viewport_height = w, h
-        flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.SKIP_CULL_FACES
-        color, depth = gl.render(self.scene, flags=flags)
+        color, depth = gl.render(self.scene, flags=self._flags)
         labels = ((color[..., 0].astype(np.uint16) + LABEL_STEP // 2) // LABEL_STEP).astype(np.uint8)
         depth_mm = (depth * 1000.0).astype(np.float32)
         if with_points and window is not None:
