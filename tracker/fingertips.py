@@ -31,7 +31,7 @@ from scipy.spatial.distance import cdist
 from .config import FingertipConfig
 from .detect import Detection
 from .graph import SearchGraph, pixel_graph, point_graph
-from .model import FINGERS, LABELS, HandModel, HandShape
+from .model import FINGER_LABEL, FINGERS, LABELS, HandModel, HandShape
 
 _N_LABELS = 8
 _FINGER_LABELS = np.array([LABELS[f] for f in FINGERS])
@@ -241,6 +241,8 @@ class FingertipDetector:
         cands = self._candidates(graph, first, g.points, lab, reweight)
         t2 = time.perf_counter()
         clusters, tips = self._select(cands, g, lab, cluster)
+        if s > 1:
+            self._refine(tips, det, labels, s)
         t3 = time.perf_counter()
         timing = {"graph": (t1 - t0) * 1e3, "extrema": (t2 - t1) * 1e3, "select": (t3 - t2) * 1e3}
         return FingertipResult(tips=tips, candidates=cands, clusters=clusters, pixels=g.pixels,
@@ -332,6 +334,35 @@ class FingertipDetector:
         finger_len = float(np.sqrt((seg * seg).sum(1)).sum())
         if finger_len >= cfg.min_finger_share * self.finger_lengths[name]:
             c.finger, c.share = name, share
+
+    def _refine(self, tips: dict, det: Detection, labels: np.ndarray, s: int) -> None:
+        """On a coarse graph (grid_step s > 1): move each tip to the full-resolution pixel of
+        its finger within s pixels that extends its path farthest (the extremum between the
+        coarse grid's pixels)."""
+        H, W = labels.shape
+        idx = np.full((H, W), -1, np.int64)
+        idx[det.pixels[:, 0], det.pixels[:, 1]] = np.arange(len(det.pixels))
+        reach = self.cfg.tau_m * self.scale * s
+        for name, tip in tips.items():
+            path = tip.path
+            if len(path) < 2:
+                continue
+            v0, u0 = path[-1]
+            back = det.points[idx[tuple(path[max(0, len(path) - 4)])]]
+            direction = tip.position - back
+            norm = np.linalg.norm(direction)
+            if not norm > 0:
+                continue
+            win = idx[max(0, v0 - s):v0 + s + 1, max(0, u0 - s):u0 + s + 1].ravel()
+            win = win[win >= 0]
+            win = win[labels[det.pixels[win, 0], det.pixels[win, 1]] == FINGER_LABEL[name]]
+            off = det.points[win] - tip.position
+            ahead = (off @ direction) / norm
+            ahead[np.linalg.norm(off, axis=1) >= reach] = -np.inf
+            if len(win) and ahead.max() > 0:
+                k = win[int(np.argmax(ahead))]
+                tip.position = det.points[k].copy()
+                tip.pixel = det.pixels[k][::-1].astype(float)
 
     def _select(self, cands: list[Candidate], g, g_lab: np.ndarray, cluster: bool):
         """Cluster the named candidates, keep the farthest of each cluster."""

@@ -206,28 +206,41 @@ class HandParser:
                             cfg=cfg, timing=timing)
 
     def _reference(self, verts: np.ndarray) -> Rendering:
-        """F_D^ref and F_L^ref of the aligned skin ``verts`` at the camera's resolution."""
-        s = self.cfg.reference_downscale
-        if s == 1:
-            # only the window of the image the model covers is rendered (and read back)
-            uv = project(verts[verts[:, 2] < -1e-3], self.K)
-            if not len(uv) or not np.isfinite(uv).all():
-                return self.renderer.render(None, with_points=False, vertices=verts)
-            lo, hi = np.floor(uv.min(0)), np.ceil(uv.max(0))
-            if (hi < 0).any() or lo[0] >= self.K.width or lo[1] >= self.K.height:
-                window = (0, 0, 32, 32)                        # out of view: an empty window
-            else:
-                window = render_window(uv, self.K)
-            r = self.renderer.render(None, with_points=False, vertices=verts, window=window)
-            u0, v0, w, h = window
-            depth = np.zeros((self.K.height, self.K.width), np.float32)
-            labels = np.zeros((self.K.height, self.K.width), np.uint8)
-            depth[v0:v0 + h, u0:u0 + w], labels[v0:v0 + h, u0:u0 + w] = r.depth_mm, r.labels
-            return Rendering(depth_mm=depth, labels=labels, points=r.points, pixels=r.pixels)
-        size = (self.K.width, self.K.height)
-        return Rendering(depth_mm=cv2.resize(r.depth_mm, size, interpolation=cv2.INTER_NEAREST),
-                         labels=cv2.resize(r.labels, size, interpolation=cv2.INTER_NEAREST),
-                         points=r.points, pixels=r.pixels)
+        """F_D^ref and F_L^ref of the aligned skin ``verts`` at the camera's resolution, with
+        the labelled pixels and their points (row-major order)."""
+        K, s = self.K, self.cfg.reference_downscale
+        if s != 1:
+            r = self.renderer.render(None, with_points=False, vertices=verts)
+            size = (K.width, K.height)
+            return self._labelled(cv2.resize(r.depth_mm, size, interpolation=cv2.INTER_NEAREST),
+                                  cv2.resize(r.labels, size, interpolation=cv2.INTER_NEAREST))
+        # only the window of the image the model covers is rendered (and read back)
+        uv = project(verts[verts[:, 2] < -1e-3], K)
+        if not len(uv) or not np.isfinite(uv).all():
+            r = self.renderer.render(None, with_points=False, vertices=verts)
+            return self._labelled(r.depth_mm, r.labels)
+        lo, hi = np.floor(uv.min(0)), np.ceil(uv.max(0))
+        if (hi < 0).any() or lo[0] >= K.width or lo[1] >= K.height:
+            window = (0, 0, 32, 32)                            # out of view: an empty window
+        else:
+            window = render_window(uv, K)
+        r = self.renderer.render(None, with_points=False, vertices=verts, window=window)
+        u0, v0, w, h = window
+        depth = np.zeros((K.height, K.width), np.float32)
+        labels = np.zeros((K.height, K.width), np.uint8)
+        depth[v0:v0 + h, u0:u0 + w], labels[v0:v0 + h, u0:u0 + w] = r.depth_mm, r.labels
+        return self._labelled(depth, labels, r.depth_mm, r.labels, (u0, v0))
+
+    def _labelled(self, depth, labels, win_depth=None, win_labels=None, origin=(0, 0)) -> Rendering:
+        """A Rendering of ``depth``, ``labels`` with the points of its labelled pixels, found in
+        the window ``win_*`` at ``origin`` (u0, v0) when given (the rest is empty)."""
+        win_depth = depth if win_depth is None else win_depth
+        win_labels = labels if win_labels is None else win_labels
+        flat = np.flatnonzero(win_labels)                     # (quicker than a 2D nonzero)
+        rv, ru = np.divmod(flat, win_labels.shape[1])
+        rv, ru = rv + origin[1], ru + origin[0]
+        points = backproject(ru, rv, win_depth.ravel()[flat] * 1e-3, self.K)
+        return Rendering(depth_mm=depth, labels=labels, points=points, pixels=np.stack([rv, ru], 1))
 
     def _align(self, det: Detection, ref_pose: Pose) -> tuple[Pose, np.ndarray]:
         """Coarse ICP of the model's camera-facing skin at ``ref_pose`` onto F_V.
@@ -354,14 +367,15 @@ class HandParser:
         lab = np.full(len(uv), PALM, np.uint8)
         rest = ~ctx.palm
         classes = np.array([PALM, *FINGER_LABELS])
-        rv, ru = np.nonzero(ref.labels)
+        rv, ru = ref.pixels.T                                 # the labelled pixels, row-major
         stats = self._gaussians(ref, classes, (rv, ru))
         if not stats or not rest.any():
             return lab
+        # the reference points grouped by part (row-major within each): part c is a slice
         ref_lab = ref.labels[rv, ru]
-        part = np.isin(ref_lab, classes)
-        rv, ru, ref_lab = rv[part], ru[part], ref_lab[part]
-        ref_pts = backproject(ru, rv, ref.depth_mm[rv, ru] * 1e-3, self.K)
+        order = np.argsort(ref_lab, kind="stable")
+        ref_pts = ref.points[order]
+        bounds = np.searchsorted(ref_lab[order], np.arange(9))
         present = np.array(sorted(stats))
         d_max = 4.0 * cfg.nn_sigma_m
         pts = det.points[rest]
@@ -380,14 +394,16 @@ class HandParser:
         def measure(k, sel):             # score of part k at pixels ``sel`` with its distance
             c = present[k]
             if c not in trees:
-                part_pts = ref_pts[ref_lab == c]
-                trees[c] = (part_pts.min(0) - d_max, part_pts.max(0) + d_max,
+                part_pts = ref_pts[bounds[c]:bounds[c + 1]]
+                trees[c] = (np.minimum.reduce(part_pts, 0) - d_max, np.maximum.reduce(part_pts, 0) + d_max,
                             cKDTree(part_pts, balanced_tree=False, compact_nodes=False))
             lo, hi, tree = trees[c]
             # only points within d_max of the part's bounding box can be nearer than d_max
-            sel = sel[((pts[sel] >= lo) & (pts[sel] <= hi)).all(1)]
+            p = pts[sel]
+            near = ((p >= lo) & (p <= hi)).all(1)
+            sel = sel[near]
             if sel.size:
-                dist = np.minimum(tree.query(pts[sel], distance_upper_bound=d_max)[0], d_max)
+                dist = np.minimum(tree.query(p[near], distance_upper_bound=d_max)[0], d_max)
                 score[sel, k] = gauss[sel, k] - 0.5 * (dist / cfg.nn_sigma_m) ** 2
             return sel
 
