@@ -30,7 +30,7 @@ from scipy.spatial.distance import cdist
 
 from .config import FingertipConfig
 from .detect import Detection
-from .graph import SearchGraph, pixel_graph, point_graph
+from .graph import SearchGraph, point_graph
 from .model import FINGER_LABEL, FINGERS, LABELS, HandModel, HandShape
 
 _N_LABELS = 8
@@ -216,12 +216,11 @@ class FingertipDetector:
                             cfg.tau_m * self.scale)
             lab = lab[hand]
         else:
-            v, u = det.pixels[hand].T
-            pts_img = np.zeros(det.mask.shape + (3,))
-            pts_img[v, u] = det.points[hand]
-            mask = np.zeros(det.mask.shape, bool)
-            mask[v, u] = True
-            g = pixel_graph(mask[::s, ::s], pts_img[::s, ::s], cfg.tau_m * self.scale * s)
+            # the hand pixels on the grid, as pixels of the image subsampled by s (row-major)
+            on = hand & (det.pixels[:, 0] % s == 0) & (det.pixels[:, 1] % s == 0)
+            H, W = det.mask.shape
+            g = point_graph(det.pixels[on] // s, det.points[on], (-(-H // s), -(-W // s)),
+                            cfg.tau_m * self.scale * s)
             g.pixels = g.pixels * s
             lab = labels[g.pixels[:, 0], g.pixels[:, 1]].astype(np.int64)
         # beta: 1 inside a part, beta_across between two (cells without an edge stay inf)
