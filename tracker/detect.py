@@ -57,6 +57,11 @@ def depth_steps(depth_mm: np.ndarray, valid: np.ndarray, jump_mm: float) -> np.n
     return step
 
 
+def _nonzero(m: np.ndarray):
+    """np.nonzero of a 2D array (rows, columns in row-major order), about 2.5 times quicker."""
+    return np.divmod(np.flatnonzero(m), m.shape[1])
+
+
 def _median(x: np.ndarray):
     """np.median of a 1D array without NaNs, the same value (np.median costs ~0.1 ms a call)."""
     n = len(x)
@@ -236,7 +241,7 @@ class HandDetector:
             su, sv = np.array([prediction[0]]), np.array([prediction[1]])
             seed = backproject(su, sv, np.array([self._last_depth * 1e-3]), K).mean(0)
         else:
-            sv, su = np.nonzero(obj & (d < z0 + cfg.jump_mm))
+            sv, su = _nonzero(obj & (d < z0 + cfg.jump_mm))
             seed = backproject(su, sv, d[sv, su] * 1e-3, K).mean(0)
         near = obj & (d < anchor_z + cfg.palm_band_m * 1e3)
         # pixels without a reading (dropouts along the hand's own depth steps) are filled when
@@ -251,7 +256,7 @@ class HandDetector:
         near_u8 = (near | enclosed[holes]).astype(np.uint8)
         # zero border: a palm must fit inside the image (a body cut by the frame edge is no palm)
         dt_all = cv2.distanceTransform(np.pad(near_u8, 1), cv2.DIST_L2, 5)[1:-1, 1:-1]
-        nv, nu = np.nonzero(near_u8)
+        nv, nu = _nonzero(near_u8)
         dz = np.where(d[nv, nu] > 0, d[nv, nu], anchor_z) * 1e-3
         reach = np.linalg.norm(backproject(nu, nv, dz, K) - seed, axis=1) < cfg.hand_radius_m * self.scale
         dt = np.zeros_like(dt_all)
@@ -265,7 +270,7 @@ class HandDetector:
         # thin parts (fingers): the widest inscribed circle in the neighbourhood is narrow
         k = max(3, int(dt.max()) | 1)
         local_width = cv2.dilate(dt_all, np.ones((k, k), np.uint8))   # square: separable, fast
-        tv, tu = np.nonzero(near_u8 & (local_width < cfg.finger_width * dt.max()))
+        tv, tu = _nonzero(near_u8 & (local_width < cfg.finger_width * dt.max()))
         # palm candidates: the global maximum, the maximum near the Kalman prediction, and the
         # other peaks nearly as wide; the palm is the one with most fingers around it (the
         # forearm can be as wide as a fist), the tracked one preferred
@@ -280,7 +285,7 @@ class HandDetector:
                 lv, lu = np.unravel_index(int(np.argmax(win)), win.shape)
                 peaks[(lv + vs.start, lu + us.start)] = cfg.tracked_bonus
         is_peak = (dt >= cv2.dilate(dt, np.ones((k, k), np.uint8))) & (dt > cfg.peak_ratio * dt.max())
-        for p in zip(*np.nonzero(is_peak)):
+        for p in zip(*_nonzero(is_peak)):
             peaks.setdefault(p, 0.0)
         # finger pixels in the ring of 1.1 to 4 radii around each candidate, all at once
         pk = np.array(list(peaks))                                          # (P, 2) (v, u)
@@ -342,7 +347,7 @@ class HandDetector:
         # thin, so only the wrist and forearm connect to the palm through thick pixels)
         thick = (near_b > 0) & (dt_b > cfg.forearm_thickness * r_px)
         _, tl = cv2.connectedComponents(thick.astype(np.uint8), connectivity=8)
-        vv, uu = np.nonzero((tl == tl[pv, pu]) & (tl > 0))
+        vv, uu = _nonzero((tl == tl[pv, pu]) & (tl > 0))
         off = np.stack([uu - pu, vv - pv], 1).astype(np.float64)
         dist = np.linalg.norm(off, axis=1)
         out = (dist > 1.4 * r_px) & (dist < 3.5 * r_px)
@@ -360,7 +365,7 @@ class HandDetector:
                 forearm = -fd
         # hand region U_H: before the cut line, within a hand's reach of the palm, connected
         palm_surface = backproject(pu, pv, z_palm * 1e-3, Kb)
-        hv, hu = np.nonzero(obj)
+        hv, hu = _nonzero(obj)
         keep = np.ones(hv.size, bool)
         if forearm is not None:
             proj = (hu - pu) * forearm[0] + (hv - pv) * forearm[1]
