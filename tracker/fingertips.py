@@ -30,7 +30,7 @@ from scipy.spatial.distance import cdist
 
 from .config import FingertipConfig
 from .detect import Detection
-from .graph import SearchGraph, point_graph
+from .graph import OFFSETS_8, SearchGraph, point_graph
 from .model import FINGER_LABEL, FINGERS, LABELS, HandModel, HandShape
 
 _N_LABELS = 8
@@ -222,6 +222,14 @@ class FingertipDetector:
             g = point_graph(det.pixels[on] // s, det.points[on], (-(-H // s), -(-W // s)),
                             cfg.tau_m * self.scale * s)
             g.pixels = g.pixels * s
+            # an edge spans s pixels: it must not jump a gap of the hand (between two fingers
+            # side by side), so the pixel halfway along it must be a hand pixel too
+            inside = np.zeros((H + s, W + s), bool)
+            inside[tuple(det.pixels[hand].T)] = True
+            half = (np.asarray(OFFSETS_8) * (s // 2))[None]                        # (1, 8, 2)
+            mid = g.pixels[:, None] + half
+            cut = (g.neighbours >= 0) & ~inside[mid[..., 0], mid[..., 1]]
+            g.neighbours[cut], g.lengths8[cut] = -1, np.inf
             lab = labels[g.pixels[:, 0], g.pixels[:, 1]].astype(np.int64)
         # beta: 1 inside a part, beta_across between two (cells without an edge stay inf)
         w8 = np.where(lab.take(g.neighbours) == lab[:, None], g.lengths8,
