@@ -296,22 +296,23 @@ class HandParser:
         su, sv = np.bincount(rl, ru, 8), np.bincount(rl, rv, 8)
         suu, svv, suv = np.bincount(rl, ru * ru, 8), np.bincount(rl, rv * rv, 8), np.bincount(rl, ru * rv, 8)
         total = n[classes].sum()
-        stats = {}
-        for c in classes:
-            if n[c] < 3:
-                continue
-            mu = np.array([su[c], sv[c]]) / n[c]
-            cov = np.array([[suu[c], suv[c]], [suv[c], svv[c]]]) / n[c] - np.outer(mu, mu)
-            cov = cov * n[c] / (n[c] - 1) + np.eye(2)        # unbiased; one-pixel floor
-            stats[int(c)] = (n[c] / total, mu, cov)
-        return stats
+        c = np.asarray(classes)[n[classes] >= 3]
+        nc = n[c]
+        mu = np.stack([su[c], sv[c]], 1) / nc[:, None]
+        cov = np.stack([np.stack([suu[c], suv[c]], 1), np.stack([suv[c], svv[c]], 1)], 1) / nc[:, None, None] \
+            - mu[:, :, None] * mu[:, None, :]
+        cov = cov * nc[:, None, None] / (nc - 1)[:, None, None] + np.eye(2)    # unbiased; one-pixel floor
+        return {int(k): (nc[i] / total, mu[i], cov[i]) for i, k in enumerate(c)}
 
     @staticmethod
     def _log_gauss(uv: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+        """Log density (up to a constant) of pixels ``uv`` (N, 2) under one Gaussian (mean (2,),
+        cov (2, 2)), or under several at once (means (K, 2), covs (K, 2, 2): (N, K))."""
         inv = np.linalg.inv(cov)
-        x, y = uv[:, 0] - mean[0], uv[:, 1] - mean[1]
-        q = inv[0, 0] * x * x + (inv[0, 1] + inv[1, 0]) * x * y + inv[1, 1] * y * y
-        return -0.5 * q - 0.5 * np.log(np.linalg.det(cov))
+        x, y = uv[:, :1] - mean[..., 0], uv[:, 1:] - mean[..., 1]
+        q = inv[..., 0, 0] * x * x + (inv[..., 0, 1] + inv[..., 1, 0]) * x * y + inv[..., 1, 1] * y * y
+        out = -0.5 * q - 0.5 * np.log(np.linalg.det(cov))
+        return out[:, 0] if np.ndim(mean) == 1 else out
 
     def _classify_paper(self, ctx: ParseContext, uv: np.ndarray, use_df: bool):
         """Eq. (5) over the five fingers for the pixels not identified as palm."""
@@ -380,10 +381,8 @@ class HandParser:
         d_max = 4.0 * cfg.nn_sigma_m
         pts = det.points[rest]
         uv_rest = uv[rest]
-        gauss = np.empty((len(pts), len(present)))                   # eq. (5) alone
-        for k, c in enumerate(present):
-            prior, mean, cov = stats[c]
-            gauss[:, k] = np.log(prior) + self._log_gauss(uv_rest, mean, cov)
+        prior, mean, cov = (np.array([stats[c][i] for c in present]) for i in range(3))
+        gauss = np.log(prior) + self._log_gauss(uv_rest, mean, cov)      # eq. (5) alone, (N, parts)
         # The distance term lies in [-pen, 0]. Each pixel's distance to its best part by eq. (5)
         # alone is measured first; a part whose eq. (5) score cannot beat that pixel's score so
         # far never wins, and its distance is not needed (the argmax is the same).
