@@ -346,23 +346,20 @@ class FingertipDetector:
         """On a coarse graph (grid_step s > 1): move each tip to the full-resolution pixel of
         its finger within s pixels that extends its path farthest (the extremum between the
         coarse grid's pixels)."""
-        H, W = labels.shape
-        idx = np.full((H, W), -1, np.int64)
-        idx[det.pixels[:, 0], det.pixels[:, 1]] = np.arange(len(det.pixels))
+        pv, pu = det.pixels.T
+        lab = labels[pv, pu]
         reach = self.cfg.tau_m * self.scale * s
         for name, tip in tips.items():
             path = tip.path
             if len(path) < 2:
                 continue
-            v0, u0 = path[-1]
-            back = det.points[idx[tuple(path[max(0, len(path) - 4)])]]
-            direction = tip.position - back
+            (v0, u0), (vb, ub) = path[-1], path[max(0, len(path) - 4)]
+            direction = tip.position - det.points[np.flatnonzero((pv == vb) & (pu == ub))[0]]
             norm = np.linalg.norm(direction)
             if not norm > 0:
                 continue
-            win = idx[max(0, v0 - s):v0 + s + 1, max(0, u0 - s):u0 + s + 1].ravel()
-            win = win[win >= 0]
-            win = win[labels[det.pixels[win, 0], det.pixels[win, 1]] == FINGER_LABEL[name]]
+            win = np.flatnonzero((np.abs(pv - v0) <= s) & (np.abs(pu - u0) <= s)
+                                 & (lab == FINGER_LABEL[name]))
             off = det.points[win] - tip.position
             ahead = (off @ direction) / norm
             ahead[np.linalg.norm(off, axis=1) >= reach] = -np.inf

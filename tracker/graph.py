@@ -201,7 +201,7 @@ class SearchGraph:
         pos = self._pos[vertices]
         valid = pos >= 0
         idx = pos[valid]
-        f = np.minimum(np.broadcast_to(factor[vertices][:, None], pos.shape)[valid],
+        f = np.minimum(np.repeat(factor[vertices], np.count_nonzero(valid, 1)),   # (row-major)
                        factor[self.indices[idx]])
         # with the reverse entries: an edge between two of ``vertices`` is then listed twice,
         # with the same product both times (the assignment reads before it writes)
