@@ -264,13 +264,14 @@ class HandDetector:
         dt[~(obj & (d > 0))] = 0.0          # the centre itself must be a reading of the object
         out = {"z0": z0, "dt": dt_all, "near": near_u8, "ok": False, "fingers": 0.0,
                "r_m": 0.0, "z": 0.0, "local": False, "pu": ox, "pv": oy, "r_px": 0.0}
-        if dt.max() < 1.0:
+        dt_max = dt.max()
+        if dt_max < 1.0:
             out["why"] = "no blob wide enough for a palm"
             return out
         # thin parts (fingers): the widest inscribed circle in the neighbourhood is narrow
-        k = max(3, int(dt.max()) | 1)
+        k = max(3, int(dt_max) | 1)
         local_width = cv2.dilate(dt_all, np.ones((k, k), np.uint8))   # square: separable, fast
-        tv, tu = _nonzero(near_u8 & (local_width < cfg.finger_width * dt.max()))
+        tv, tu = _nonzero(near_u8 & (local_width < cfg.finger_width * dt_max))
         # palm candidates: the global maximum, the maximum near the Kalman prediction, and the
         # other peaks nearly as wide; the palm is the one with most fingers around it (the
         # forearm can be as wide as a fist), the tracked one preferred
@@ -281,10 +282,10 @@ class HandDetector:
             vs = slice(max(0, int(v0 - r)), max(0, int(v0 + r) + 1))
             us = slice(max(0, int(u0 - r)), max(0, int(u0 + r) + 1))
             win = dt[vs, us]
-            if win.size and win.max() * cfg.local_ratio >= dt.max():
+            if win.size and win.max() * cfg.local_ratio >= dt_max:
                 lv, lu = np.unravel_index(int(np.argmax(win)), win.shape)
                 peaks[(lv + vs.start, lu + us.start)] = cfg.tracked_bonus
-        is_peak = (dt >= cv2.dilate(dt, np.ones((k, k), np.uint8))) & (dt > cfg.peak_ratio * dt.max())
+        is_peak = (dt >= cv2.dilate(dt, np.ones((k, k), np.uint8))) & (dt > cfg.peak_ratio * dt_max)
         for p in zip(*_nonzero(is_peak)):
             peaks.setdefault(p, 0.0)
         # finger pixels in the ring of 1.1 to 4 radii around each candidate, all at once
