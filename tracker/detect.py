@@ -57,6 +57,21 @@ def depth_steps(depth_mm: np.ndarray, valid: np.ndarray, jump_mm: float) -> np.n
     return step
 
 
+def _nonzero(m: np.ndarray):
+    """np.nonzero of a 2D array (rows, columns in row-major order), about 2.5 times quicker."""
+    return np.divmod(np.flatnonzero(m), m.shape[1])
+
+
+def _percentile(x: np.ndarray, q: float) -> float:
+    """np.percentile of a 1D array without NaNs (linear interpolation), the same value by
+    np.partition (np.percentile costs ~0.1 ms a call)."""
+    i = q / 100.0 * (len(x) - 1)
+    lo = int(np.floor(i))
+    hi = min(lo + 1, len(x) - 1)
+    p = np.partition(x, (lo, hi))
+    return float(p[lo] + (i - lo) * (float(p[hi]) - float(p[lo])))
+
+
 def pixel_area_m2(depth_mm: np.ndarray, K: Intrinsics) -> np.ndarray:
     """Metric area each pixel covers at its depth."""
     z = depth_mm * 1e-3
@@ -112,7 +127,7 @@ class HandDetector:
     # ---- detection
     def detect(self, depth_mm: np.ndarray) -> Detection:
         """Find the hand in one depth frame (mm, 0 = no reading). Never raises on bad content."""
-        cfg, K = self.cfg, self.K
+        K = self.K
         d = np.nan_to_num(np.asarray(depth_mm, dtype=np.float32), nan=0.0, posinf=0.0)
         if d.shape != (K.height, K.width):
             raise ValueError(f"depth frame is {d.shape[1]} x {d.shape[0]}, the camera is "
@@ -186,9 +201,10 @@ class HandDetector:
                                                                 connectivity=8)
             areas = np.bincount(lab.ravel(), weights=area.ravel(), minlength=n)
             areas[0] = 0.0
-            big = np.flatnonzero(areas >= cfg.min_area_m2 * self.scale ** 2)
+            is_big = areas >= cfg.min_area_m2 * self.scale ** 2
+            big = np.flatnonzero(is_big)
             seeds = band & (d < z0 + cfg.jump_mm)
-            if not np.isin(lab[seeds], big).any():      # the nearest readings are specks
+            if not is_big[lab[seeds]].any():            # the nearest readings are specks
                 gone = (np.isin(lab, np.unique(lab[seeds])) & (lab > 0)) | seeds
                 avail &= ~gone
                 flat &= ~gone
@@ -220,12 +236,12 @@ class HandDetector:
         # readings (the paper's "hand is the nearest object"); within palm_band in depth and a
         # hand's reach in 3D of that anchor
         anchor_z = z0
-        sv, su = np.nonzero(obj & (d < z0 + cfg.jump_mm))
         if prediction is not None and self._last_depth > 0:
             anchor_z = max(z0, self._last_depth - 0.5 * cfg.palm_band_m * 1e3)
             su, sv = np.array([prediction[0]]), np.array([prediction[1]])
             seed = backproject(su, sv, np.array([self._last_depth * 1e-3]), K).mean(0)
         else:
+            sv, su = _nonzero(obj & (d < z0 + cfg.jump_mm))
             seed = backproject(su, sv, d[sv, su] * 1e-3, K).mean(0)
         near = obj & (d < anchor_z + cfg.palm_band_m * 1e3)
         # pixels without a reading (dropouts along the hand's own depth steps) are filled when
@@ -240,7 +256,7 @@ class HandDetector:
         near_u8 = (near | enclosed[holes]).astype(np.uint8)
         # zero border: a palm must fit inside the image (a body cut by the frame edge is no palm)
         dt_all = cv2.distanceTransform(np.pad(near_u8, 1), cv2.DIST_L2, 5)[1:-1, 1:-1]
-        nv, nu = np.nonzero(near_u8)
+        nv, nu = _nonzero(near_u8)
         dz = np.where(d[nv, nu] > 0, d[nv, nu], anchor_z) * 1e-3
         reach = np.linalg.norm(backproject(nu, nv, dz, K) - seed, axis=1) < cfg.hand_radius_m * self.scale
         dt = np.zeros_like(dt_all)
@@ -248,13 +264,14 @@ class HandDetector:
         dt[~(obj & (d > 0))] = 0.0          # the centre itself must be a reading of the object
         out = {"z0": z0, "dt": dt_all, "near": near_u8, "ok": False, "fingers": 0.0,
                "r_m": 0.0, "z": 0.0, "local": False, "pu": ox, "pv": oy, "r_px": 0.0}
-        if dt.max() < 1.0:
+        dt_max = dt.max()
+        if dt_max < 1.0:
             out["why"] = "no blob wide enough for a palm"
             return out
         # thin parts (fingers): the widest inscribed circle in the neighbourhood is narrow
-        k = max(3, int(dt.max()) | 1)
+        k = max(3, int(dt_max) | 1)
         local_width = cv2.dilate(dt_all, np.ones((k, k), np.uint8))   # square: separable, fast
-        tv, tu = np.nonzero(near_u8 & (local_width < cfg.finger_width * dt.max()))
+        tv, tu = _nonzero(near_u8 & (local_width < cfg.finger_width * dt_max))
         # palm candidates: the global maximum, the maximum near the Kalman prediction, and the
         # other peaks nearly as wide; the palm is the one with most fingers around it (the
         # forearm can be as wide as a fist), the tracked one preferred
@@ -265,32 +282,41 @@ class HandDetector:
             vs = slice(max(0, int(v0 - r)), max(0, int(v0 + r) + 1))
             us = slice(max(0, int(u0 - r)), max(0, int(u0 + r) + 1))
             win = dt[vs, us]
-            if win.size and win.max() * cfg.local_ratio >= dt.max():
+            if win.size and win.max() * cfg.local_ratio >= dt_max:
                 lv, lu = np.unravel_index(int(np.argmax(win)), win.shape)
                 peaks[(lv + vs.start, lu + us.start)] = cfg.tracked_bonus
-        is_peak = (dt >= cv2.dilate(dt, np.ones((k, k), np.uint8))) & (dt > cfg.peak_ratio * dt.max())
-        for p in zip(*np.nonzero(is_peak)):
+        is_peak = (dt >= cv2.dilate(dt, np.ones((k, k), np.uint8))) & (dt > cfg.peak_ratio * dt_max)
+        for p in zip(*_nonzero(is_peak)):
             peaks.setdefault(p, 0.0)
+        # finger pixels in the ring of 1.1 to 4 radii around each candidate, all at once
+        pk = np.array(list(peaks))                                          # (P, 2) (v, u)
+        r_pk = dt[pk[:, 0], pk[:, 1]].astype(float)[:, None]
+        dist_all = np.hypot(tu[None] - pk[:, 1:], tv[None] - pk[:, :1])     # (P, T)
+        ring_all = (dist_all > 1.1 * r_pk) & (dist_all < 4.0 * r_pk)
+        fingers_all = ring_all.sum(1) / (np.pi * r_pk[:, 0] ** 2)
         tracked = any(b > 0 for b in peaks.values())
         best, best_score = None, -1.0
-        for (pv, pu), bonus in peaks.items():
-            r_px = float(dt[pv, pu])
-            if tracked and bonus == 0 and abs(np.log(r_px / self._last_radius)) > np.log(1 + cfg.radius_change):
+        for i, ((pv, pu), bonus) in enumerate(peaks.items()):
+            if tracked and bonus == 0 and \
+                    abs(np.log(r_pk[i, 0] / self._last_radius)) > np.log(1 + cfg.radius_change):
                 continue     # while tracking, a palm does not change its size from frame to frame
-            dist = np.hypot(tu - pu, tv - pv)
-            fingers = ((dist > 1.1 * r_px) & (dist < 4.0 * r_px)).sum() / (np.pi * r_px ** 2)
+            fingers = fingers_all[i]
             score = min(fingers, 1.0) + bonus
             if score > best_score:
-                best, best_score, best_fingers, local = (pv, pu), score, fingers, bonus > 0
-                ring = (dist > 1.1 * r_px) & (dist < 4.0 * r_px)
-                finger_dir = np.stack([tu[ring] - pu, tv[ring] - pv], 1) / np.maximum(dist[ring, None], 1e-9)
+                best, best_score, best_fingers, local, best_i = (pv, pu), score, fingers, bonus > 0, i
         pv, pu = best
+        ring, dist = ring_all[best_i], dist_all[best_i]
+        finger_dir = np.stack([tu[ring] - pu, tv[ring] - pv], 1) / np.maximum(dist[ring, None], 1e-9)
         r_px = float(dt[pv, pu])
         out.update(pu=pu + ox, pv=pv + oy, r_px=r_px, local=local, fingers=float(best_fingers),
                    finger_dir=finger_dir.mean(0) if len(finger_dir) else np.zeros(2))
         # the palm is the farthest surface in its circle: fingers curled in front of it are not
-        disk = self._disk(d.shape, pu, pv, r_px) & obj & (d > 0)
-        z = float(np.percentile(d[disk], cfg.palm_depth_percentile)) if disk.any() else float(d[pv, pu])
+        # (the percentile over the disk, cut to the disk's own box)
+        rr = max(1, int(round(r_px)))
+        cu, cv_ = int(round(pu)), int(round(pv))
+        sub = (slice(max(0, cv_ - rr), cv_ + rr + 1), slice(max(0, cu - rr), cu + rr + 1))
+        disk = self._disk(d[sub].shape, cu - sub[1].start, cv_ - sub[0].start, rr) & obj[sub] & (d[sub] > 0)
+        z = _percentile(d[sub][disk], cfg.palm_depth_percentile) if disk.any() else float(d[pv, pu])
         r_m = r_px * z * 1e-3 / K.fx
         lo, hi = (x * self.scale for x in cfg.palm_radius_m)
         out.update(z=z, r_m=r_m)
@@ -327,7 +353,7 @@ class HandDetector:
         # thin, so only the wrist and forearm connect to the palm through thick pixels)
         thick = (near_b > 0) & (dt_b > cfg.forearm_thickness * r_px)
         _, tl = cv2.connectedComponents(thick.astype(np.uint8), connectivity=8)
-        vv, uu = np.nonzero((tl == tl[pv, pu]) & (tl > 0))
+        vv, uu = _nonzero((tl == tl[pv, pu]) & (tl > 0))
         off = np.stack([uu - pu, vv - pv], 1).astype(np.float64)
         dist = np.linalg.norm(off, axis=1)
         out = (dist > 1.4 * r_px) & (dist < 3.5 * r_px)
@@ -345,7 +371,7 @@ class HandDetector:
                 forearm = -fd
         # hand region U_H: before the cut line, within a hand's reach of the palm, connected
         palm_surface = backproject(pu, pv, z_palm * 1e-3, Kb)
-        hv, hu = np.nonzero(obj)
+        hv, hu = _nonzero(obj)
         keep = np.ones(hv.size, bool)
         if forearm is not None:
             proj = (hu - pu) * forearm[0] + (hv - pv) * forearm[1]

@@ -37,8 +37,8 @@ from scipy.spatial.distance import cdist
 
 from .config import FingertipConfig
 from .detect import Detection
-from .graph import SearchGraph, pixel_graph, point_graph
-from .model import FINGERS, LABELS, HandModel, HandShape
+from .graph import OFFSETS_8, SearchGraph, point_graph
+from .model import FINGER_LABEL, FINGERS, LABELS, HandModel, HandShape
 
 _N_LABELS = 8
 _FINGER_LABELS = np.array([LABELS[f] for f in FINGERS])
@@ -226,13 +226,20 @@ class FingertipDetector:
                             cfg.tau_m * self.scale)
             lab = lab[hand]
         else:
-            v, u = det.pixels[hand].T
-            pts_img = np.zeros(det.mask.shape + (3,))
-            pts_img[v, u] = det.points[hand]
-            mask = np.zeros(det.mask.shape, bool)
-            mask[v, u] = True
-            g = pixel_graph(mask[::s, ::s], pts_img[::s, ::s], cfg.tau_m * self.scale * s)
+            # the hand pixels on the grid, as pixels of the image subsampled by s (row-major)
+            on = hand & (det.pixels[:, 0] % s == 0) & (det.pixels[:, 1] % s == 0)
+            H, W = det.mask.shape
+            g = point_graph(det.pixels[on] // s, det.points[on], (-(-H // s), -(-W // s)),
+                            cfg.tau_m * self.scale * s)
             g.pixels = g.pixels * s
+            # an edge spans s pixels: it must not jump a gap of the hand (between two fingers
+            # side by side), so the pixel halfway along it must be a hand pixel too
+            inside = np.zeros((H + s, W + s), bool)
+            inside[tuple(det.pixels[hand].T)] = True
+            half = (np.asarray(OFFSETS_8) * (s // 2))[None]                        # (1, 8, 2)
+            mid = g.pixels[:, None] + half
+            cut = (g.neighbours >= 0) & ~inside[mid[..., 0], mid[..., 1]]
+            g.neighbours[cut], g.lengths8[cut] = -1, np.inf
             lab = labels[g.pixels[:, 0], g.pixels[:, 1]].astype(np.int64)
         # beta: 1 inside a part, beta_across between two (cells without an edge stay inf)
         w8 = np.where(lab.take(g.neighbours) == lab[:, None], g.lengths8,
@@ -253,6 +260,8 @@ class FingertipDetector:
         clusters, tips = self._select(cands, g, lab, cluster)
         if bases is not None and len(tips) < len(FINGERS):
             tips.update(self._finger_ends(g, lab, labels, bases, det, set(FINGERS) - set(tips)))
+        if s > 1:
+            self._refine(tips, det, labels, s)
         t3 = time.perf_counter()
         timing = {"graph": (t1 - t0) * 1e3, "extrema": (t2 - t1) * 1e3, "select": (t3 - t2) * 1e3}
         return FingertipResult(tips=tips, candidates=cands, clusters=clusters, pixels=g.pixels,
@@ -391,6 +400,32 @@ class FingertipDetector:
                                pixel=np.array([u, v], float), geodesic=float(dist[e]),
                                confidence=0.5, path=g.pixels[ids[[src, e]]])
         return out
+
+    def _refine(self, tips: dict, det: Detection, labels: np.ndarray, s: int) -> None:
+        """On a coarse graph (grid_step s > 1): move each tip to the full-resolution pixel of
+        its finger within s pixels that extends its path farthest (the extremum between the
+        coarse grid's pixels)."""
+        pv, pu = det.pixels.T
+        lab = labels[pv, pu]
+        reach = self.cfg.tau_m * self.scale * s
+        for name, tip in tips.items():
+            path = tip.path
+            if len(path) < 2:
+                continue
+            (v0, u0), (vb, ub) = path[-1], path[max(0, len(path) - 4)]
+            direction = tip.position - det.points[np.flatnonzero((pv == vb) & (pu == ub))[0]]
+            norm = np.linalg.norm(direction)
+            if not norm > 0:
+                continue
+            win = np.flatnonzero((np.abs(pv - v0) <= s) & (np.abs(pu - u0) <= s)
+                                 & (lab == FINGER_LABEL[name]))
+            off = det.points[win] - tip.position
+            ahead = (off @ direction) / norm
+            ahead[np.linalg.norm(off, axis=1) >= reach] = -np.inf
+            if len(win) and ahead.max() > 0:
+                k = win[int(np.argmax(ahead))]
+                tip.position = det.points[k].copy()
+                tip.pixel = det.pixels[k][::-1].astype(float)
 
     def _select(self, cands: list[Candidate], g, g_lab: np.ndarray, cluster: bool):
         """Cluster the named candidates, keep the farthest of each cluster."""

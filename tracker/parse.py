@@ -24,9 +24,9 @@ from scipy.spatial import cKDTree
 from .camera import Intrinsics, backproject, project
 from .config import ParseConfig
 from .detect import Detection
-from .graph import pixel_graph
+from .graph import point_graph
 from .model import LABELS, HandModel, Pose, euler_to_matrix, matrix_to_euler
-from .render import Renderer, Rendering
+from .render import Renderer, Rendering, render_window
 
 MODES = ("paper", "no-df", "ours")
 PALM = LABELS["palm"]
@@ -44,9 +44,34 @@ class ParseContext:
     forearm: np.ndarray        # (N,) bool, wrist pixels before the cut (reference forearm)
     geodesic: np.ndarray       # (N,) geodesic distance from the palm centre over the palm
                                # candidates (m; inf elsewhere)
-    lines: np.ndarray          # (M, 4) feature lines (u0, v0, u1, v1)
-    signs: np.ndarray          # (N, M) int8, D_F of every hand pixel (eq. 3)
+    cfg: ParseConfig
     timing: dict = field(default_factory=dict)
+    _lines: np.ndarray | None = None
+    _signs: np.ndarray | None = None
+
+    # the feature lines and D_F are only needed by the paper's classifier: made when first used
+    @property
+    def lines(self) -> np.ndarray:
+        """(M, 4) feature lines A_F (u0, v0, u1, v1)."""
+        if self._lines is None:
+            t = time.perf_counter()
+            self._lines = feature_lines(self.det.mask, self.det, self.cfg)
+            self.timing["lines"] = self.timing.get("lines", 0.0) + (time.perf_counter() - t) * 1e3
+        return self._lines
+
+    @property
+    def signs(self) -> np.ndarray:
+        """(N, M) int8, D_F of every hand pixel (eq. 3); 0 on the palm."""
+        if self._signs is None:
+            lines = self.lines
+            t = time.perf_counter()
+            v, u = self.det.pixels.T
+            rest = ~self.palm
+            self._signs = np.zeros((len(u), len(lines)), np.int8)
+            self._signs[rest] = sign_vectors(np.stack([u[rest], v[rest]], 1).astype(np.float32),
+                                             lines.astype(np.float32), self.cfg.line_span_margin)
+            self.timing["lines"] += (time.perf_counter() - t) * 1e3
+        return self._signs
 
 
 @dataclass
@@ -60,10 +85,13 @@ class Parsing:
 
 def kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rotation R and translation t minimizing sum |R src + t - dst|^2."""
-    cs, cd = src.mean(0), dst.mean(0)
+    cs, cd = src.sum(0) / len(src), dst.sum(0) / len(dst)        # (np.mean, without its overhead)
     U, _, Vt = np.linalg.svd((src - cs).T @ (dst - cd))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R = Vt.T @ D @ U.T
+    V, Ut = Vt.T, U.T
+    M = V @ Ut
+    det = M[0, 0] * (M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1]) - M[0, 1] * (M[1, 0] * M[2, 2] - M[1, 2] * M[2, 0]) \
+        + M[0, 2] * (M[1, 0] * M[2, 1] - M[1, 1] * M[2, 0])
+    R = (V * np.array([1.0, 1.0, np.sign(det)])) @ Ut             # V diag(1, 1, sign det) U^T
     return R, cd - R @ cs
 
 
@@ -140,15 +168,16 @@ class HandParser:
         self.cfg = config
         s = config.reference_downscale
         self._ref_K = intrinsics if s == 1 else intrinsics.scaled(intrinsics.width // s, intrinsics.height // s)
-        self.renderer = Renderer(self._ref_K, model)
+        self.renderer = Renderer(self._ref_K, model, cull=True)
 
     def close(self) -> None:
         self.renderer.close()
 
     # ---- shared part
     def prepare(self, det: Detection, ref_pose: Pose) -> ParseContext:
-        """ICP, reference rendering, palm criteria and feature lines for one frame."""
-        cfg, K = self.cfg, self.K
+        """ICP, reference rendering and palm criteria for one frame (the feature lines follow
+        when first asked for)."""
+        cfg = self.cfg
         timing = {}
         t0 = time.perf_counter()
         pose, verts = self._align(det, ref_pose)
@@ -163,39 +192,55 @@ class HandParser:
         # palm pixel runs over the palm; paths through the fingers are longer anyway)
         geo = np.full(len(v), np.inf)
         if cand.any():
-            pts_img = np.zeros(det.mask.shape + (3,))
-            pts_img[v[cand], u[cand]] = det.points[cand]
-            cmask = np.zeros(det.mask.shape, bool)
-            cmask[v[cand], u[cand]] = True
-            graph = pixel_graph(cmask, pts_img, cfg.edge_max_m)
-            g = graph.geodesic(graph.nearest_vertex(det.palm_px),
-                               limit=cfg.palm_geodesic_m * self.model.shape.scale)
-            geo[cand] = g[graph.index[v[cand], u[cand]]]
+            # (the detection's pixels are in row-major order: vertex i is candidate i)
+            graph = point_graph(det.pixels[cand], det.points[cand], det.mask.shape, cfg.edge_max_m)
+            geo[cand] = graph.geodesic(graph.nearest_vertex(det.palm_px),
+                                       limit=cfg.palm_geodesic_m * self.model.shape.scale)
         palm = cand & (geo < cfg.palm_geodesic_m * self.model.shape.scale)
         # beyond the paper: the bit of wrist left before the forearm cut, where the reference
         # shows forearm at the same depth, is forearm (not a finger) in every mode
         forearm = (ref.labels[v, u] == LABELS["forearm"]) & (dz < cfg.palm_depth_mm) & ~palm
         t3 = time.perf_counter()
-        lines = feature_lines(det.mask, det, cfg)
-        signs = np.zeros((len(u), len(lines)), np.int8)
-        signs[~palm] = sign_vectors(np.stack([u[~palm], v[~palm]], 1).astype(np.float32),
-                                    lines.astype(np.float32), cfg.line_span_margin)
-        t4 = time.perf_counter()
-        timing.update(icp=(t1 - t0) * 1e3, reference=(t2 - t1) * 1e3, palm=(t3 - t2) * 1e3,
-                      lines=(t4 - t3) * 1e3)
+        timing.update(icp=(t1 - t0) * 1e3, reference=(t2 - t1) * 1e3, palm=(t3 - t2) * 1e3)
         return ParseContext(det=det, pose=pose, reference=ref, palm=palm, forearm=forearm, geodesic=geo,
-                            lines=lines, signs=signs, timing=timing)
+                            cfg=cfg, timing=timing)
 
     def _reference(self, verts: np.ndarray) -> Rendering:
-        """F_D^ref and F_L^ref of the aligned skin ``verts`` at the camera's resolution."""
-        r = self.renderer.render(None, with_points=False, vertices=verts)
-        s = self.cfg.reference_downscale
-        if s == 1:
-            return r
-        size = (self.K.width, self.K.height)
-        return Rendering(depth_mm=cv2.resize(r.depth_mm, size, interpolation=cv2.INTER_NEAREST),
-                         labels=cv2.resize(r.labels, size, interpolation=cv2.INTER_NEAREST),
-                         points=r.points, pixels=r.pixels)
+        """F_D^ref and F_L^ref of the aligned skin ``verts`` at the camera's resolution, with
+        the labelled pixels and their points (row-major order)."""
+        K, s = self.K, self.cfg.reference_downscale
+        if s != 1:
+            r = self.renderer.render(None, with_points=False, vertices=verts)
+            size = (K.width, K.height)
+            return self._labelled(cv2.resize(r.depth_mm, size, interpolation=cv2.INTER_NEAREST),
+                                  cv2.resize(r.labels, size, interpolation=cv2.INTER_NEAREST))
+        # only the window of the image the model covers is rendered (and read back)
+        uv = project(verts[verts[:, 2] < -1e-3], K)
+        if not len(uv) or not np.isfinite(uv).all():
+            r = self.renderer.render(None, with_points=False, vertices=verts)
+            return self._labelled(r.depth_mm, r.labels)
+        lo, hi = np.floor(uv.min(0)), np.ceil(uv.max(0))
+        if (hi < 0).any() or lo[0] >= K.width or lo[1] >= K.height:
+            window = (0, 0, 32, 32)                            # out of view: an empty window
+        else:
+            window = render_window(uv, K)
+        r = self.renderer.render(None, with_points=False, vertices=verts, window=window)
+        u0, v0, w, h = window
+        depth = np.zeros((K.height, K.width), np.float32)
+        labels = np.zeros((K.height, K.width), np.uint8)
+        depth[v0:v0 + h, u0:u0 + w], labels[v0:v0 + h, u0:u0 + w] = r.depth_mm, r.labels
+        return self._labelled(depth, labels, r.depth_mm, r.labels, (u0, v0))
+
+    def _labelled(self, depth, labels, win_depth=None, win_labels=None, origin=(0, 0)) -> Rendering:
+        """A Rendering of ``depth``, ``labels`` with the points of its labelled pixels, found in
+        the window ``win_*`` at ``origin`` (u0, v0) when given (the rest is empty)."""
+        win_depth = depth if win_depth is None else win_depth
+        win_labels = labels if win_labels is None else win_labels
+        flat = np.flatnonzero(win_labels)                     # (quicker than a 2D nonzero)
+        rv, ru = np.divmod(flat, win_labels.shape[1])
+        rv, ru = rv + origin[1], ru + origin[0]
+        points = backproject(ru, rv, win_depth.ravel()[flat] * 1e-3, self.K)
+        return Rendering(depth_mm=depth, labels=labels, points=points, pixels=np.stack([rv, ru], 1))
 
     def _align(self, det: Detection, ref_pose: Pose) -> tuple[Pose, np.ndarray]:
         """Coarse ICP of the model's camera-facing skin at ``ref_pose`` onto F_V.
@@ -212,7 +257,8 @@ class HandParser:
         dst = det.points[::cfg.icp_target_stride]
         if len(dst) < 20 or len(src) < 20:
             return ref_pose.copy(), verts
-        R, t = icp(src, cKDTree(dst), dst, cfg.icp_iterations, cfg.icp_max_pair_m)
+        tree = cKDTree(dst, balanced_tree=False, compact_nodes=False)   # (quicker to build)
+        R, t = icp(src, tree, dst, cfg.icp_iterations, cfg.icp_max_pair_m)
         out = ref_pose.copy()
         out.rotation = matrix_to_euler(R @ euler_to_matrix(*ref_pose.rotation))
         out.palm_center = R @ ref_pose.palm_center + t
@@ -224,7 +270,7 @@ class HandParser:
         if mode not in MODES:
             raise ValueError(f"unknown parsing mode {mode!r}; choose one of {', '.join(MODES)}")
         t0 = time.perf_counter()
-        det, ref, cfg = ctx.det, ctx.reference, self.cfg
+        det = ctx.det
         v, u = det.pixels.T
         uv = np.stack([u, v], 1).astype(float)
         if mode == "ours":
@@ -238,29 +284,35 @@ class HandParser:
         return Parsing(labels=labels, context=ctx, exemplars=exemplars)
 
     @staticmethod
-    def _gaussians(ref: Rendering, classes: np.ndarray):
-        """Prior, mean and covariance of each class's pixel coordinates in F_L^ref (eq. 5)."""
-        rv, ru = np.nonzero(ref.labels)
+    def _gaussians(ref: Rendering, classes: np.ndarray, nonzero=None):
+        """Prior, mean and covariance of each class's pixel coordinates in F_L^ref (eq. 5).
+
+        ``nonzero``: (rows, columns) of the labelled reference pixels, when already known.
+        """
+        rv, ru = np.nonzero(ref.labels) if nonzero is None else nonzero
         rl = ref.labels[rv, ru]
+        ru, rv = ru.astype(float), rv.astype(float)
         n = np.bincount(rl, minlength=8).astype(float)
         su, sv = np.bincount(rl, ru, 8), np.bincount(rl, rv, 8)
         suu, svv, suv = np.bincount(rl, ru * ru, 8), np.bincount(rl, rv * rv, 8), np.bincount(rl, ru * rv, 8)
         total = n[classes].sum()
-        stats = {}
-        for c in classes:
-            if n[c] < 3:
-                continue
-            mu = np.array([su[c], sv[c]]) / n[c]
-            cov = np.array([[suu[c], suv[c]], [suv[c], svv[c]]]) / n[c] - np.outer(mu, mu)
-            cov = cov * n[c] / (n[c] - 1) + np.eye(2)        # unbiased; one-pixel floor
-            stats[int(c)] = (n[c] / total, mu, cov)
-        return stats
+        c = np.asarray(classes)[n[classes] >= 3]
+        nc = n[c]
+        mu = np.stack([su[c], sv[c]], 1) / nc[:, None]
+        cov = np.stack([np.stack([suu[c], suv[c]], 1), np.stack([suv[c], svv[c]], 1)], 1) / nc[:, None, None] \
+            - mu[:, :, None] * mu[:, None, :]
+        cov = cov * nc[:, None, None] / (nc - 1)[:, None, None] + np.eye(2)    # unbiased; one-pixel floor
+        return {int(k): (nc[i] / total, mu[i], cov[i]) for i, k in enumerate(c)}
 
     @staticmethod
     def _log_gauss(uv: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+        """Log density (up to a constant) of pixels ``uv`` (N, 2) under one Gaussian (mean (2,),
+        cov (2, 2)), or under several at once (means (K, 2), covs (K, 2, 2): (N, K))."""
         inv = np.linalg.inv(cov)
-        x = uv - mean
-        return -0.5 * np.einsum("ni,ij,nj->n", x, inv, x) - 0.5 * np.log(np.linalg.det(cov))
+        x, y = uv[:, :1] - mean[..., 0], uv[:, 1:] - mean[..., 1]
+        q = inv[..., 0, 0] * x * x + (inv[..., 0, 1] + inv[..., 1, 0]) * x * y + inv[..., 1, 1] * y * y
+        out = -0.5 * q - 0.5 * np.log(np.linalg.det(cov))
+        return out[:, 0] if np.ndim(mean) == 1 else out
 
     def _classify_paper(self, ctx: ParseContext, uv: np.ndarray, use_df: bool):
         """Eq. (5) over the five fingers for the pixels not identified as palm."""
@@ -316,22 +368,50 @@ class HandParser:
         lab = np.full(len(uv), PALM, np.uint8)
         rest = ~ctx.palm
         classes = np.array([PALM, *FINGER_LABELS])
-        stats = self._gaussians(ref, classes)
+        rv, ru = ref.pixels.T                                 # the labelled pixels, row-major
+        stats = self._gaussians(ref, classes, (rv, ru))
         if not stats or not rest.any():
             return lab
-        rv, ru = np.nonzero(np.isin(ref.labels, classes))
-        ref_pts = backproject(ru, rv, ref.depth_mm[rv, ru] * 1e-3, self.K)
+        # the reference points grouped by part (row-major within each): part c is a slice
         ref_lab = ref.labels[rv, ru]
+        order = np.argsort(ref_lab, kind="stable")
+        ref_pts = ref.points[order]
+        bounds = np.searchsorted(ref_lab[order], np.arange(9))
         present = np.array(sorted(stats))
-        score = np.empty((rest.sum(), len(present)))
         d_max = 4.0 * cfg.nn_sigma_m
         pts = det.points[rest]
-        for k, c in enumerate(present):
-            prior, mean, cov = stats[c]
-            dist, _ = cKDTree(ref_pts[ref_lab == c]).query(pts, distance_upper_bound=d_max)
-            dist = np.minimum(dist, d_max)
-            score[:, k] = np.log(prior) + self._log_gauss(uv[rest], mean, cov) \
-                - 0.5 * (dist / cfg.nn_sigma_m) ** 2
+        uv_rest = uv[rest]
+        prior, mean, cov = (np.array([stats[c][i] for c in present]) for i in range(3))
+        gauss = np.log(prior) + self._log_gauss(uv_rest, mean, cov)      # eq. (5) alone, (N, parts)
+        # The distance term lies in [-pen, 0]. Each pixel's distance to its best part by eq. (5)
+        # alone is measured first; a part whose eq. (5) score cannot beat that pixel's score so
+        # far never wins, and its distance is not needed (the argmax is the same).
+        pen = 0.5 * (d_max / cfg.nn_sigma_m) ** 2
+        score = gauss - pen
+        trees = {}
+
+        def measure(k, sel):             # score of part k at pixels ``sel`` with its distance
+            c = present[k]
+            if c not in trees:
+                part_pts = ref_pts[bounds[c]:bounds[c + 1]]
+                trees[c] = (np.minimum.reduce(part_pts, 0) - d_max, np.maximum.reduce(part_pts, 0) + d_max,
+                            cKDTree(part_pts, balanced_tree=False, compact_nodes=False))
+            lo, hi, tree = trees[c]
+            # only points within d_max of the part's bounding box can be nearer than d_max
+            p = pts[sel]
+            near = ((p >= lo) & (p <= hi)).all(1)
+            sel = sel[near]
+            if sel.size:
+                dist = np.minimum(tree.query(p[near], distance_upper_bound=d_max)[0], d_max)
+                score[sel, k] = gauss[sel, k] - 0.5 * (dist / cfg.nn_sigma_m) ** 2
+            return sel
+
+        first = np.argmax(gauss, axis=1)
+        for k in range(len(present)):
+            measure(k, np.flatnonzero(first == k))
+        best = score[np.arange(len(pts)), first]
+        for k in range(len(present)):
+            measure(k, np.flatnonzero((first != k) & (gauss[:, k] > best)))
         lab[rest] = present[np.argmax(score, axis=1)]
         return lab
 
