@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tracker.camera import Intrinsics, backproject
+from tracker.camera import backproject
 from tracker.detect import HandDetector, detect
 from tracker.io import RecordingReader
 from tracker.model import HandModel, HandShape, Pose

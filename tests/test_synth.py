@@ -7,7 +7,7 @@ import pytest
 
 from tracker.camera import project
 from tracker.io import RecordingReader
-from tracker.model import ANGLE_INDEX, FINGER_LABEL, FINGERS, HandModel, HandShape, load_table
+from tracker.model import ANGLE_INDEX, FINGER_LABEL, FINGERS, HandShape, load_table
 from tracker.synth import KinectNoise, SEQUENCES, render_sequence, sequence_poses
 
 from .conftest import ROOT

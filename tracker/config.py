@@ -71,8 +71,9 @@ class DetectConfig:
 class ParseConfig:
     """Hand parsing (paper section 6)."""
 
-    #: ICP iterations and points used for the coarse alignment
-    icp_iterations: int = 3
+    #: ICP iterations and points used for the coarse alignment (1 since the palm fit of the
+    #: pose stage leaves the reference within about a millimetre: 3 gave the same accuracy)
+    icp_iterations: int = 1
     icp_points: int = 200
     #: every n-th observed point is an ICP target
     icp_target_stride: int = 3
@@ -168,8 +169,9 @@ class PoseConfig:
     palm_ransac_behind_weight: float = 3.0
     palm_ransac_score_points: int = 400
     #: CCD: sweeps over the three free angles of each chain; each 1D step tries these offsets
-    #: (degrees, both signs) from the current value and keeps the best
-    ccd_sweeps: int = 3
+    #: (degrees, both signs) from the current value and keeps the best (2 sweeps: 1.2 ms a
+    #: frame less than 3, for about 0.1 to 0.25 deg more local error on noisy sequences 1, 4, 6)
+    ccd_sweeps: int = 2
     ccd_steps_deg: tuple = (1.0, 3.0, 8.0, 20.0, 45.0)
     #: pull toward the predicted angles (per rad^2, against m^2 of fingertip error)
     prior_weight: float = 1e-5

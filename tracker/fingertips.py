@@ -369,36 +369,42 @@ class FingertipDetector:
         is not hidden: a tip occluded by a nearer surface is no tip."""
         cfg = self.cfg
         out = {}
-        nb, L8 = g.neighbours, g.lengths8
         px_per_m = det.palm_radius_px / max(det.palm_radius_m, 1e-6)   # at the palm's depth
         r = max(2, int(round(cfg.end_window_m * self.scale * px_per_m)))
+        todo = []                          # (finger index, its vertices, source)
         for f in missing:
             k = FINGERS.index(f)
             ids = np.flatnonzero(lab == _FINGER_LABELS[k])
-            if len(ids) < 10:
-                continue
-            local = np.full(len(lab) + 1, -1)
-            local[ids] = np.arange(len(ids))
-            j = local.take(np.where(nb[ids] >= 0, nb[ids], len(lab)))      # (n, 8) local ids
-            a, c = np.nonzero(j >= 0)
-            m = sp.csr_matrix((L8[ids][a, c], (a, j[a, c])), shape=(len(ids),) * 2)
-            src = int(np.argmin(np.linalg.norm(g.points[ids] - bases[k], axis=1)))
-            dist = dijkstra(m, directed=False, indices=src)
-            dist[~np.isfinite(dist)] = -1.0
-            e = int(dist.argmax())
+            if len(ids) >= 10:
+                src = ids[int(np.argmin(np.linalg.norm(g.points[ids] - bases[k], axis=1)))]
+                todo.append((k, ids, src))
+        if not todo:
+            return out
+        # one search over the edges inside a part: the parts are apart, so one multi-source
+        # Dijkstra gives each finger's own geodesic from its base
+        nb = g.neighbours
+        same = (nb >= 0) & (lab.take(np.maximum(nb, 0)) == lab[:, None])
+        a, c = np.nonzero(same)
+        n = len(lab)
+        m = sp.csr_matrix((g.lengths8[a, c], (a, nb[a, c])), shape=(n, n))
+        dist = dijkstra(m, directed=True, indices=[src for _, _, src in todo], min_only=True)
+        for k, ids, src in todo:
+            f = FINGERS[k]
+            d = np.where(np.isfinite(dist[ids]), dist[ids], -1.0)
+            e = ids[int(d.argmax())]
             if dist[e] < cfg.min_finger_share * self.finger_lengths[f] or \
-                    np.linalg.norm(g.points[ids[e]] - bases[k]) < cfg.min_base_reach * self.finger_lengths[f]:
+                    np.linalg.norm(g.points[e] - bases[k]) < cfg.min_base_reach * self.finger_lengths[f]:
                 continue                 # too short a part, or the finger-end test fails
-            v, u = g.pixels[ids[e]]
-            z = -g.points[ids[e], 2] * 1e3
+            v, u = g.pixels[e]
+            z = -g.points[e, 2] * 1e3
             win = (slice(max(0, v - r), v + r + 1), slice(max(0, u - r), u + r + 1))
             dz = det.depth_mm[win]
             other = (dz > 0) & (labels[win] != _FINGER_LABELS[k])
             if other.any() and np.mean(dz[other] < z - cfg.occluder_mm) > cfg.occluded_share:
                 continue
-            out[f] = Fingertip(finger=f, position=g.points[ids[e]].copy(),
+            out[f] = Fingertip(finger=f, position=g.points[e].copy(),
                                pixel=np.array([u, v], float), geodesic=float(dist[e]),
-                               confidence=0.5, path=g.pixels[ids[[src, e]]])
+                               confidence=0.5, path=g.pixels[[src, e]])
         return out
 
     def _refine(self, tips: dict, det: Detection, labels: np.ndarray, s: int) -> None:
