@@ -291,7 +291,7 @@ def _fingertip_pictures(folder: Path, examples) -> None:
                 cv2.drawMarker(img, at(px[k]), (0, 0, 0), cv2.MARKER_CROSS, 14, 2)
         tips = {f: (None if p is None else at(p)) for f, p in res.pixels_of_tips().items()}
         img = viz.draw_fingertips(img, tips, radius=6)
-        text = f"{name} {i}: {len(res.tips)} tips" + (f", missed {' '.join(missed)}" if missed else "")
+        text = f"{name} {i}: {len(res.tips)} tips" + (f", missed {' '.join(f[:2] for f in missed)}" if missed else "")
         return viz.caption(img, text)
 
     by_seq = {}
