@@ -129,6 +129,23 @@ def test_left_hand_sequence():
     assert np.median([t for _, _, t in res]) < 0.02
 
 
+def test_tracked_fist_reports_no_finger_tip():
+    """Tracking into a fist with noise: on the fist's frames the tracker reports no fingertip
+    but the thumb's (the curled fingers' knuckles are extrema; the finger-end test and the
+    pose stage drop them), and its fingers are fitted curled."""
+    from tracker.synth import FIST
+
+    poses = sequence_poses("grasp")
+    fist = [i for i, p in enumerate(poses) if np.allclose(p.angles, FIST, atol=np.radians(2))]
+    first = [i for i in fist if i < fist[0] + 24]          # the first fist, held
+    res = _track(poses[:first[-1] + 1])
+    for i in first:
+        s = res[i][0]
+        shown = {f for f in FINGERS if s.fingertips[f] is not None}
+        assert shown <= {"thumb"}, f"frame {i}: {sorted(shown)}"
+    assert np.mean([res[i][1] for i in first]) < 6.0
+
+
 def test_restarts_when_the_hand_comes_back():
     # the hand leaves the view for 20 frames: nothing is reported meanwhile, and within 5
     # frames of its return the tracker has started again and fits it
