@@ -227,7 +227,6 @@ def test_a_fist_shows_no_fingertip_but_the_thumb(K, sequence):
     against most frames without the test (70 of 72, 51 of 63). The thumb's tip itself is not
     checked: on about a third of fist frames a strip of pixels along the index finger is
     labelled thumb and its end is taken for the tip."""
-    from tracker.model import BASE_JOINTS
     from tracker.synth import FIST
 
     model = HandModel()
@@ -243,7 +242,7 @@ def test_a_fist_shows_no_fingertip_but_the_thumb(K, sequence):
                                         np.random.default_rng(i))
             det = HandDetector(K).detect(depth)
             parsing = parser.parse(det, poses[i - 1], "paper")
-            bases = model.forward(parsing.context.pose).joints[list(BASE_JOINTS)]
+            bases = model.finger_bases(parsing.context.pose)
             res = ftd.detect(det, parsing.labels, bases=bases)
             if set(res.tips) - {"thumb"}:
                 with_finger.append(i)

@@ -118,3 +118,14 @@ def test_pose_json_roundtrip_and_errors():
         Pose.from_json({"angles_deg": {"index_flex": 3}})
     with pytest.raises(ValueError, match="3 numbers"):
         Pose.from_json({"palm_center": [0, 0]})
+
+
+@pytest.mark.parametrize("hand", ["right", "left"])
+def test_finger_bases_are_the_chains_first_joints(hand):
+    """finger_bases (the fingertip stage's finger-end test) gives the joints of forward that
+    start each chain, whatever the finger angles: they move with the palm only."""
+    m = HandModel(HandShape(hand=hand))
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        p = Pose(rng.normal(0, 0.1, 3), rng.normal(0, 0.5, 3), rng.normal(0, 0.8, 21))
+        assert np.abs(m.forward(p).joints[1::4] - m.finger_bases(p)).max() < 1e-12

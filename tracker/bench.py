@@ -202,7 +202,7 @@ def bench_fingertips(frames: int | None = None, step: int = 3, sequences=None,
     """
     from .camera import project
     from .fingertips import FingertipDetector
-    from .model import BASE_JOINTS, FINGERS, HandModel
+    from .model import FINGERS, HandModel
     from .parse import HandParser
     from .render import Renderer
     from .synth import BACKGROUND_MM, SEQUENCES, fingertip_visibility
@@ -233,7 +233,7 @@ def bench_fingertips(frames: int | None = None, step: int = 3, sequences=None,
                             continue
                         kw = dict(kw)
                         if kw.pop("finger_end", False):     # the reference pose's finger bases
-                            kw["bases"] = model.forward(parsing.context.pose).joints[list(BASE_JOINTS)]
+                            kw["bases"] = model.finger_bases(parsing.context.pose)
                         t = time.perf_counter()
                         res = ftd.detect(d, labels, **kw)
                         st["ms"].append((time.perf_counter() - t) * 1e3)

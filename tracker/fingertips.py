@@ -354,10 +354,15 @@ class FingertipDetector:
         if finger_len < cfg.min_finger_share * self.finger_lengths[name]:
             return
         # beyond the paper: the finger-end test (a fist's extrema are its knuckles)
-        if bases is not None and np.linalg.norm(points[c.vertex] - bases[f]) < \
-                cfg.min_base_reach * self.finger_lengths[name]:
+        if bases is not None and not self._ends_finger(points[c.vertex], bases, f):
             return
         c.finger, c.share = name, share
+
+    def _ends_finger(self, point: np.ndarray, bases: np.ndarray, k: int) -> bool:
+        """The finger-end test: ``point`` lies at least ``min_base_reach`` of the length of
+        finger ``k`` (FINGERS index) from its base ``bases[k]``."""
+        reach = self.cfg.min_base_reach * self.finger_lengths[FINGERS[k]]
+        return bool(np.linalg.norm(point - bases[k]) >= reach)
 
     def _finger_ends(self, g, lab: np.ndarray, labels: np.ndarray, bases: np.ndarray,
                      det: Detection, missing: set) -> dict[str, Fingertip]:
@@ -393,7 +398,7 @@ class FingertipDetector:
             d = np.where(np.isfinite(dist[ids]), dist[ids], -1.0)
             e = ids[int(d.argmax())]
             if dist[e] < cfg.min_finger_share * self.finger_lengths[f] or \
-                    np.linalg.norm(g.points[e] - bases[k]) < cfg.min_base_reach * self.finger_lengths[f]:
+                    not self._ends_finger(g.points[e], bases, k):
                 continue                 # too short a part, or the finger-end test fails
             v, u = g.pixels[e]
             z = -g.points[e, 2] * 1e3

@@ -29,8 +29,6 @@ _JOINTS_OF = {"thumb": ("cmc", "mcp", "ip", "tip")}
 _JOINTS_OF.update({f: ("mcp", "pip", "dip", "tip") for f in FINGERS[1:]})
 #: wrist root + 20 joints (4 per finger, the last one the fingertip)
 JOINT_NAMES = ("wrist",) + tuple(f"{f}_{j}" for f in FINGERS for j in _JOINTS_OF[f])
-#: the first joint of each finger's chain (the thumb's CMC, the others' MCP)
-BASE_JOINTS = tuple(1 + 4 * i for i in range(len(FINGERS)))
 #: bone 0 is the palm; bones 1 + 3 i .. 3 + 3 i are the three segments of FINGERS[i]
 N_BONES = 1 + 3 * len(FINGERS)
 _MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])
@@ -341,6 +339,14 @@ class HandModel:
 
     def global_transform(self, pose: Pose) -> np.ndarray:
         return _rigid(euler_to_matrix(*pose.rotation), pose.palm_center)
+
+    def finger_bases(self, pose: Pose) -> np.ndarray:
+        """The first joint of each finger's chain (the thumb's CMC, the others' MCP), (5, 3)
+        in the camera frame: rigid with the palm, so only the global pose moves them (the
+        same as those joints of :meth:`forward`, without its chains)."""
+        p = self._base_p * (np.array([-1.0, 1.0, 1.0]) if self.mirrored else 1.0)
+        G = self.global_transform(pose)
+        return p @ G[:3, :3].T + G[:3, 3]
 
     def forward(self, pose: Pose) -> Kinematics:
         """Joints, fingertips and bone transforms of ``pose`` in the camera frame."""

@@ -17,7 +17,7 @@ from .camera import Intrinsics, project
 from .config import TrackerConfig
 from .detect import Detection, HandDetector
 from .fingertips import FingertipDetector, FingertipResult
-from .model import BASE_JOINTS, FINGERS, HandModel, HandShape, Pose
+from .model import FINGERS, HandModel, HandShape, Pose
 from .open_hand import open_hand_fingertips, open_hand_pose
 from .parse import HandParser
 from .pose import PoseEstimator
@@ -180,8 +180,7 @@ class Tracker:
         ctx = self.parser.prepare(det, ref)
         labels = self.parser.classify(ctx, self.parse_mode).labels
         t2 = time.perf_counter()
-        bases = self.model.forward(ctx.pose).joints[list(BASE_JOINTS)]
-        tips = self.fingertip_detector.detect(det, labels, bases=bases)
+        tips = self.fingertip_detector.detect(det, labels, bases=self.model.finger_bases(ctx.pose))
         if named is not None:
             tips.tips = named
         t3 = time.perf_counter()
@@ -194,7 +193,7 @@ class Tracker:
             timing[k] = timing.get(k, 0.0) + dt * 1e3
         model_tips = self.model.forward(res.pose).fingertips
         # a tip the pose stage did not believe (a curled finger's knuckle) is not reported
-        kept = {f for f in FINGERS if f in tips.tips and (res.fitted[f] == "tip" or named)}
+        kept = {f for f in FINGERS if f in tips.tips and (res.fitted[f] == "tip" or named is not None)}
         return HandState(
             frame=0, t=0.0, hand_found=True, pose=res.pose,
             fingertips={f: (positions[f] if f in kept else None) for f in FINGERS},

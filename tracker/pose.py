@@ -36,23 +36,11 @@ MODES = ("paper", "ours")
 
 # --------------------------------------------------------------------------- global rotation
 
-def palm_normal(points: np.ndarray, trim_m: float | None = None, iterations: int = 2) -> np.ndarray:
-    """v_n: the smallest-eigenvalue eigenvector of the palm points' covariance, facing the camera.
-
-    With ``trim_m`` (beyond the paper), points farther than that from the fitted plane (curled
-    fingertips labelled palm, in front of it) are dropped and the plane fitted again.
-    """
-    keep = np.ones(len(points), bool)
-    for k in range(1 + (iterations if trim_m else 0)):
-        p = points[keep]
-        c = p - p.mean(0)
-        w, V = np.linalg.eigh(c.T @ c / max(len(p) - 1, 1))
-        n = V[:, 0]
-        if k < iterations and trim_m:
-            near = np.abs((points - p.mean(0)) @ n) < trim_m
-            if near.sum() < max(10, len(points) // 3):
-                break
-            keep = near
+def palm_normal(points: np.ndarray) -> np.ndarray:
+    """v_n: the smallest-eigenvalue eigenvector of the palm points' covariance, facing the camera."""
+    c = points - points.mean(0)
+    w, V = np.linalg.eigh(c.T @ c / max(len(points) - 1, 1))
+    n = V[:, 0]
     # the palm faces the camera within eq. (1): the normal points toward it (+z, to the viewer)
     return n if n @ (-points.mean(0)) > 0 else -n
 
@@ -334,7 +322,7 @@ class PoseEstimator:
         lim = self.limits_deg
         if len(palm_points) < self.cfg.min_palm_points:
             return np.array(fallback, float), None, None
-        n = palm_normal(palm_points, self.cfg.palm_plane_trim_m or None)
+        n = palm_normal(palm_points)
         if middle_px is None:
             rz = fallback[2]
             d = np.array([-np.sin(rz), -np.cos(rz)])      # the image vector that gives rz back
