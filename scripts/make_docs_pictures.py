@@ -77,7 +77,7 @@ def sr305_detection_picture(out: Path) -> None:
     from tracker.detect import detect
     from tracker.io import RecordingReader
 
-    rec = RecordingReader(ROOT.parent / "shared" / "data" / "sr305-open-hand")
+    rec = RecordingReader(ROOT / "assets" / "real" / "sr305-open-hand")
     tiles = []
     for i in range(len(rec)):
         d = rec.depth_mm(i)
@@ -117,7 +117,7 @@ def sr305_tracking_picture(out: Path) -> None:
     from tracker.model import FINGERS
     from tracker.pipeline import Tracker
 
-    rec = RecordingReader(ROOT.parent / "shared" / "data" / "sr305-open-hand")
+    rec = RecordingReader(ROOT / "assets" / "real" / "sr305-open-hand")
     truth = json.loads((ROOT / "tests" / "data" / "sr305_annotations.json").read_text())["frames"]
     tiles = []
     half = 150                                   # crop: 300 x 300 px around the palm

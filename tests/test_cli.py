@@ -6,7 +6,7 @@ import sys
 import cv2
 import pytest
 
-from .conftest import ROOT, SHARED_DATA, one_line_error
+from .conftest import ROOT, REAL_DATA, one_line_error
 
 
 def run(*args, timeout=120):
@@ -22,7 +22,7 @@ def test_help():
 
 def test_show_real_frame(tmp_path):
     out = tmp_path / "f.png"
-    res = run("show", SHARED_DATA / "sr305-open-hand", "--frame", 3, "--out", out)
+    res = run("show", REAL_DATA / "sr305-open-hand", "--frame", 3, "--out", out)
     assert res.returncode == 0, res.stderr
     img = cv2.imread(str(out))
     assert img.shape[1] == 640 and img.shape[0] > 480
@@ -30,10 +30,10 @@ def test_show_real_frame(tmp_path):
 
 def test_show_errors(tmp_path):
     one_line_error(run("show", tmp_path / "nope", "--out", tmp_path / "x.png"), "nope", "does not exist")
-    one_line_error(run("show", SHARED_DATA / "sr305-open-hand", "--frame", 99, "--out",
+    one_line_error(run("show", REAL_DATA / "sr305-open-hand", "--frame", 99, "--out",
                        tmp_path / "x.png"), "frame 99 out of range")
-    one_line_error(run("show", SHARED_DATA / "sr305-open-hand", "--out", tmp_path), "is a folder")
-    one_line_error(run("show", SHARED_DATA / "sr305-open-hand", "--out",
+    one_line_error(run("show", REAL_DATA / "sr305-open-hand", "--out", tmp_path), "is a folder")
+    one_line_error(run("show", REAL_DATA / "sr305-open-hand", "--out",
                        tmp_path / "no" / "dir" / "x.png"), "could not write")
 
 

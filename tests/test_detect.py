@@ -11,9 +11,9 @@ from tracker.model import HandModel, HandShape, Pose
 from tracker.render import Renderer
 from tracker.synth import BACKGROUND_MM, SEQUENCES, KinectNoise, sequence_poses
 
-from .conftest import ROOT, SHARED_DATA
+from .conftest import ROOT, REAL_DATA
 
-SR305 = SHARED_DATA / "sr305-open-hand"
+SR305 = REAL_DATA / "sr305-open-hand"
 ANNOT = json.loads((ROOT / "tests" / "data" / "sr305_annotations.json").read_text())["frames"]
 
 

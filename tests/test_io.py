@@ -14,7 +14,7 @@ import pytest
 from tracker.camera import Intrinsics
 from tracker.io import Frame, RecordingError, RecordingMeta, RecordingReader, RecordingWriter, read_meta
 
-SR305 = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "sr305-open-hand"
+SR305 = Path(__file__).resolve().parents[1] / "assets" / "real" / "sr305-open-hand"
 W, H = 32, 24
 
 

@@ -201,9 +201,9 @@ def test_track_cli_skips_corrupt_frames(tmp_path):
 
 @pytest.mark.slow
 def test_track_cli_on_the_sr305_frames(tmp_path):
-    from tests.conftest import SHARED_DATA
+    from tests.conftest import REAL_DATA
 
-    sr305 = SHARED_DATA / "sr305-open-hand"
+    sr305 = REAL_DATA / "sr305-open-hand"
     # 640 x 480 real frames: tracked at 320 x 240, pixels given back at 640 x 480
     out = tmp_path / "t.jsonl"
     r = subprocess.run([sys.executable, "-m", "tracker", "track", str(sr305), "--out", str(out)],
