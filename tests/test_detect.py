@@ -14,7 +14,7 @@ from tracker.synth import BACKGROUND_MM, SEQUENCES, KinectNoise, sequence_poses
 from .conftest import ROOT, REAL_DATA
 
 SR305 = REAL_DATA / "sr305-open-hand"
-ANNOT = json.loads((ROOT / "tests" / "data" / "sr305_annotations.json").read_text())["frames"]
+ANNOT = json.loads((REAL_DATA / "sr305-open-hand" / "annotations.json").read_text())["frames"]
 
 
 def near_mask(mask, uv, tol=3):

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from tracker.model import (ANGLE_INDEX, ANGLE_NAMES, FINGERS, JOINT_NAMES, LABELS, HandModel,
+from tracker.model import (ANGLE_INDEX, ANGLE_NAMES, FINGER_ANGLE_NAMES, FINGERS, JOINT_NAMES, LABELS, HandModel,
                            HandShape, Pose, apply_coupling, euler_to_matrix, load_table,
                            matrix_to_euler)
 
@@ -16,9 +16,11 @@ def pose_with(**deg):
 
 def test_dof_counts():
     t = load_table()
-    assert len(ANGLE_NAMES) == 21 and len(Pose().vector) == 27
+    # the paper's 27 DOF (6 global, 21 finger angles) and the two wrist angles beyond it
+    assert len(FINGER_ANGLE_NAMES) == 21 and len(ANGLE_NAMES) == 23 and len(Pose().vector) == 29
+    assert ANGLE_NAMES[21:] == ("wrist_flex", "wrist_dev")
     assert len(JOINT_NAMES) == 21 and JOINT_NAMES[0] == "wrist"   # wrist root + 20 joints
-    assert len(t.free_angles) == 15                                # 3 free angles per finger
+    assert len(t.free_angles) == 17                  # 3 free angles per finger, and the wrist
     assert np.all(t.lower_deg < t.upper_deg)
 
 
@@ -127,5 +129,5 @@ def test_finger_bases_are_the_chains_first_joints(hand):
     m = HandModel(HandShape(hand=hand))
     rng = np.random.default_rng(0)
     for _ in range(5):
-        p = Pose(rng.normal(0, 0.1, 3), rng.normal(0, 0.5, 3), rng.normal(0, 0.8, 21))
+        p = Pose(rng.normal(0, 0.1, 3), rng.normal(0, 0.5, 3), rng.normal(0, 0.8, len(ANGLE_NAMES)))
         assert np.abs(m.forward(p).joints[1::4] - m.finger_bases(p)).max() < 1e-12

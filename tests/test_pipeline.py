@@ -11,7 +11,7 @@ import pytest
 from tracker.camera import Intrinsics, project
 from tracker.evaluate import evaluate, read_track
 from tracker.io import RecordingReader
-from tracker.model import FINGERS, HandModel, HandShape, Pose, euler_to_matrix
+from tracker.model import ANGLE_NAMES, FINGERS, HandModel, HandShape, Pose, euler_to_matrix
 from tracker.pipeline import Tracker
 from tracker.pose import FingerChains, PoseEstimator, palm_normal, palm_plane_inliers, rotation_from_vectors
 from tracker.render import Renderer
@@ -27,7 +27,7 @@ def test_finger_chains_match_the_model(hand):
     ch = FingerChains(m)
     rng = np.random.default_rng(0)
     free = ch.lo + (ch.hi - ch.lo) * rng.random((5, 3))
-    _, joints = m.local_transforms(ch.angles_of(free, np.zeros(21)))
+    _, joints = m.local_transforms(ch.angles_of(free, np.zeros(len(ANGLE_NAMES))))
     ref = np.array([[joints[1 + 4 * i + k] for k in range(4)] for i in range(5)])
     assert np.abs(ch.joints(free[:, None])[:, 0] - ref).max() < 1e-12
 
@@ -67,7 +67,7 @@ def test_palm_plane_ignores_fingers_in_front():
 def test_palm_icp_recovers_tilt_and_centre(hand):
     m = HandModel(HandShape(hand=hand))
     est = PoseEstimator(K, m)
-    truth = Pose([0.01, -0.01, -0.5], np.radians([8.0, -6.0, 30.0]), np.zeros(21))
+    truth = Pose([0.01, -0.01, -0.5], np.radians([8.0, -6.0, 30.0]), np.zeros(len(ANGLE_NAMES)))
     with Renderer(K, m, background_mm=BACKGROUND_MM) as scene:
         r = scene.render(truth)
     v, u = r.pixels.T
@@ -87,9 +87,9 @@ def test_ik_reaches_the_fingertips():
     errs = []
     for _ in range(10):
         free = ch.lo + (ch.hi - ch.lo) * rng.random((5, 3))
-        pose = Pose([0.02, 0.01, -0.5], np.radians([8, -5, 30]), ch.angles_of(free, np.zeros(21)))
+        pose = Pose([0.02, 0.01, -0.5], np.radians([8, -5, 30]), ch.angles_of(free, np.zeros(len(ANGLE_NAMES))))
         tips = m.forward(pose).fingertips
-        start = ch.angles_of(np.clip(free + np.radians(rng.normal(0, 8, (5, 3))), ch.lo, ch.hi), np.zeros(21))
+        start = ch.angles_of(np.clip(free + np.radians(rng.normal(0, 8, (5, 3))), ch.lo, ch.hi), np.zeros(len(ANGLE_NAMES)))
         angles, fitted = est.solve_fingers(Pose(pose.palm_center, pose.rotation, start),
                                            {f: tips[i] for i, f in enumerate(FINGERS)})
         assert set(fitted.values()) == {"tip"}
@@ -212,8 +212,8 @@ def test_track_cli_on_the_sr305_frames(tmp_path):
     track = read_track(out)
     assert len(track) == 8 and all(t["hand_found"] for t in track)
     # every frame: five tips, one on each finger, each within 15 px of the hand-annotated
-    # tip (tests/data/sr305_annotations.json, made by eye); the fitted model's tips too
-    truth = json.loads((Path(__file__).parent / "data" / "sr305_annotations.json").read_text())
+    # tip (assets/real/sr305-open-hand/annotations.json, made by eye); the fitted model's tips too
+    truth = json.loads((REAL_DATA / "sr305-open-hand" / "annotations.json").read_text())
     for t in track:
         true = truth["frames"][str(t["frame"])]["fingertips"]
         for f in FINGERS:

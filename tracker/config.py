@@ -214,11 +214,35 @@ class PoseConfig:
 
 
 @dataclass(frozen=True)
+class FitConfig:
+    """The label-free fit measure (tracker.fit; defined in docs/conventions.md)."""
+
+    #: the nearest reading is the nearest that survives an opening of this size (px)
+    opening_px: int = 5
+    #: the hand's readings: within band_mm of that nearest reading, in the largest 8-connected
+    #: blob whose own nearest reading is within blob_near_mm of it, and within cut_m (3D) of
+    #: the blob's nearest point
+    band_mm: float = 150.0
+    blob_near_mm: float = 100.0
+    cut_m: float = 0.25
+    #: model to data: a skin vertex is explained by a hand reading within slack_m (a dilation)
+    #: of its pixel at or in front of its depth plus behind_mm
+    slack_m: float = 0.004
+    behind_mm: float = 40.0
+    #: a frame fits when data to model < max_data_to_model_mm and model to data < max_model_to_data
+    max_data_to_model_mm: float = 8.0
+    max_model_to_data: float = 0.15
+    #: spacing of the palm and forearm surface samples for the distance to the skin (m)
+    sample_spacing_m: float = 0.0015
+
+
+@dataclass(frozen=True)
 class TrackerConfig:
     detect: DetectConfig = field(default_factory=DetectConfig)
     parse: ParseConfig = field(default_factory=ParseConfig)
     fingertips: FingertipConfig = field(default_factory=FingertipConfig)
     pose: PoseConfig = field(default_factory=PoseConfig)
+    fit: FitConfig = field(default_factory=FitConfig)
     #: wider frames are tracked at 1/2, 1/3, ... of their size, to at most this width (px)
     max_width: int = 320
     #: frames without a hand after which the tracker starts again from an open hand

@@ -12,7 +12,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from .io import RecordingError, RecordingReader
-from .model import ANGLE_NAMES, FINGERS
+from .model import FINGER_ANGLE_NAMES, FINGERS, WRIST_ANGLES
 
 TIP_RADIUS_M = 0.02   # a detected fingertip within this of the true one, with its name, is found
 
@@ -103,10 +103,14 @@ def frame_errors(track: dict, truth: dict) -> dict | None:
     """Per-frame errors of one track line against its gt line (None when no hand was found)."""
     if not track.get("hand_found") or track.get("angles_deg") is None:
         return None
-    a = np.array([track["angles_deg"][n] for n in ANGLE_NAMES])
-    b = np.array([truth["angles_deg"].get(n, 0.0) for n in ANGLE_NAMES])
+    def angles(line, names):
+        return np.array([line["angles_deg"].get(n, 0.0) for n in names])
+
+    a, b = angles(track, FINGER_ANGLE_NAMES), angles(truth, FINGER_ANGLE_NAMES)
     rot = np.asarray(track["global_rotation_deg"]) - np.asarray(truth["global_rotation_deg"])
+    # the paper's local pose error is over its 21 finger angles; the wrist is reported apart
     out = {"local_deg": float(np.mean(np.abs(a - b))),
+           "wrist_deg": np.abs(angles(track, WRIST_ANGLES) - angles(truth, WRIST_ANGLES)).tolist(),
            "global_deg": np.abs((rot + 180.0) % 360.0 - 180.0).tolist(),
            "palm_mm": float(np.linalg.norm(np.subtract(track["palm_center"], truth["palm_center"])) * 1e3)}
     visible = found = 0
@@ -143,6 +147,7 @@ def summarize(per_frame: list[dict | None], frames: int) -> dict:
     errs = [x for e in ok for x in e["tip_errors_mm"]]
     res.update(
         local_pose_error_deg=float(np.mean([e["local_deg"] for e in ok])),
+        wrist_error_deg=np.mean([e["wrist_deg"] for e in ok], axis=0).tolist(),
         global_error_deg=g.mean(0).tolist(),
         global_within_3deg_pct=float(100.0 * np.mean(g.max(1) < 3.0)),
         palm_error_mm=float(np.median([e["palm_mm"] for e in ok])),
@@ -179,3 +184,59 @@ def print_metrics(res: dict, title: str = "") -> None:
           f"  fingertips found         {res['fingertips_found_pct']:.1f} % of visible, within 20 mm, "
           f"error {'-' if tip is None else f'{tip:.1f}'} mm, {res['false_tips_per_frame']:.2f} false per frame\n"
           f"  model fingertip error    {res['model_fingertip_error_mm']:.1f} mm")
+
+
+# --------------------------------------------------------------------------- label-free fit
+
+def fit_of_track(rec_path: str | Path, track: list[dict], hand: str | None = None,
+                 progress: Callable[[Iterable], Iterable] | None = None) -> list[dict]:
+    """The label-free fit (:mod:`tracker.fit`) of each frame of a track, at the recording's
+    own resolution: ``{"frame", "data_to_model_mm", "model_to_data", "ok"}`` per frame.
+
+    The pose and the ``hand_shape`` of each track line are posed on the model; a frame with
+    no hand found does not fit.
+    """
+    from .fit import Fit, FitMeasure, segment_hand
+    from .model import HandModel, HandShape, Pose
+
+    rec = RecordingReader(rec_path)
+    K = rec.intrinsics
+    by_frame = {t["frame"]: t for t in track}
+    side = hand or (rec.meta.hand if rec.meta.hand in ("right", "left") else "right")
+    measures: dict = {}
+    out = []
+    frames = range(len(rec))
+    for i in (progress(frames) if progress else frames):
+        line = by_frame.get(i)
+        fit = Fit.none()
+        if line is not None and line.get("hand_found") and line.get("angles_deg") is not None:
+            shape = HandShape.from_json(line.get("hand_shape"), hand=side)
+            if shape not in measures:
+                measures[shape] = FitMeasure(HandModel(shape))
+            try:
+                depth = rec.depth_mm(i)
+            except RecordingError:
+                depth = None
+            if depth is not None:
+                fit = measures[shape].measure(Pose.from_json(line), segment_hand(depth, K), K)
+        out.append({"frame": i, **fit.to_json()})
+    return out
+
+
+def summarize_fit(per_frame: list[dict]) -> dict:
+    """Fit share (%), medians and p90 of both terms over the frames of :func:`fit_of_track`."""
+    d = np.array([f["data_to_model_mm"] for f in per_frame], float)
+    m = np.array([f["model_to_data"] for f in per_frame], float) * 100.0
+    return {"frames": len(per_frame),
+            "fit_pct": float(100.0 * np.mean([f["ok"] for f in per_frame])) if per_frame else 0.0,
+            "data_to_model_mm": {"median": float(np.median(d)), "p90": float(np.quantile(d, 0.9))},
+            "model_to_data_pct": {"median": float(np.median(m)), "p90": float(np.quantile(m, 0.9))}}
+
+
+def print_fit(res: dict, title: str = "") -> None:
+    if title:
+        print(title)
+    d, m = res["data_to_model_mm"], res["model_to_data_pct"]
+    print(f"  frames {res['frames']}: the model explains the depth on {res['fit_pct']:.1f} %\n"
+          f"  data to model   median {d['median']:.1f} mm, p90 {d['p90']:.1f} mm (a frame fits under 8 mm)\n"
+          f"  model to data   median {m['median']:.1f} %, p90 {m['p90']:.1f} % (a frame fits under 15 %)")

@@ -2,9 +2,11 @@
 
 The skeleton is a tree rooted at the wrist with 20 joints below it (15 articulations and the 5
 fingertips); its pose has 6 global DOF (palm centre and ZYX Euler angles, DESIGN.md) and 21 local
-angles, reduced to 15 free ones by the dynamic coupling of the assets table. The skin is a set of
-rigid, smooth pieces, one or more per bone (palm, 15 phalanges, forearm), each carrying its part
-label, so posing the mesh is one rigid transform per bone.
+angles, reduced to 15 free ones by the dynamic coupling of the assets table. Beyond the paper,
+two wrist angles (``wrist_flex``, ``wrist_dev``) turn the forearm about the wrist joint, so a
+bent wrist no longer turns the palm; the global rotation stays the palm's. The skin is a set of
+rigid, smooth pieces, one per bone (palm, 15 phalanges, forearm), each carrying its part label,
+so posing the mesh is one rigid transform per bone.
 
 Everything a user may tune (bone lengths, radii, limits, coupling) is in ``assets/hand_model.json``.
 """
@@ -29,8 +31,10 @@ _JOINTS_OF = {"thumb": ("cmc", "mcp", "ip", "tip")}
 _JOINTS_OF.update({f: ("mcp", "pip", "dip", "tip") for f in FINGERS[1:]})
 #: wrist root + 20 joints (4 per finger, the last one the fingertip)
 JOINT_NAMES = ("wrist",) + tuple(f"{f}_{j}" for f in FINGERS for j in _JOINTS_OF[f])
-#: bone 0 is the palm; bones 1 + 3 i .. 3 + 3 i are the three segments of FINGERS[i]
-N_BONES = 1 + 3 * len(FINGERS)
+#: bone 0 is the palm; bones 1 + 3 i .. 3 + 3 i are the three segments of FINGERS[i]; the
+#: last is the forearm, turned about the wrist joint by the wrist angles
+FOREARM_BONE = 1 + 3 * len(FINGERS)
+N_BONES = FOREARM_BONE + 1
 _MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])
 
 
@@ -70,6 +74,11 @@ def load_table(path: str | Path = TABLE_PATH) -> HandTable:
 
 ANGLE_NAMES = load_table().angle_names
 ANGLE_INDEX = {n: i for i, n in enumerate(ANGLE_NAMES)}
+#: the wrist's two angles (beyond the paper), and the paper's 21 finger angles over which the
+#: local pose error is measured
+WRIST_ANGLES = ("wrist_flex", "wrist_dev")
+FINGER_ANGLE_NAMES = tuple(n for n in ANGLE_NAMES if n not in WRIST_ANGLES)
+FINGER_ANGLE_INDEX = np.array([ANGLE_INDEX[n] for n in FINGER_ANGLE_NAMES])
 
 
 def finger_angle_slots(finger: str) -> tuple[tuple[int, int | None], ...]:
@@ -134,7 +143,8 @@ def _rigid(R: np.ndarray | None = None, t=None) -> np.ndarray:
 
 @dataclass
 class Pose:
-    """A hand pose: palm centre (m), global ZYX rotation (rad) and the 21 local angles (rad)."""
+    """A hand pose: palm centre (m), global ZYX rotation (rad) and the local angles (rad): the 21
+    finger angles and the 2 wrist angles, ``ANGLE_NAMES`` order."""
 
     palm_center: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -0.55]))
     rotation: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -150,7 +160,7 @@ class Pose:
 
     @property
     def vector(self) -> np.ndarray:
-        """The 27 pose numbers: tx, ty, tz (m), rx, ry, rz (rad), 21 angles (rad)."""
+        """The pose numbers: tx, ty, tz (m), rx, ry, rz (rad), the local angles (rad)."""
         return np.concatenate([self.palm_center, self.rotation, self.angles])
 
     def angles_deg(self) -> dict[str, float]:
@@ -226,6 +236,32 @@ class HandShape:
     def length_factor(self, finger: str) -> float:
         return self.scale * dict(self.finger_scale).get(finger, 1.0)
 
+    def to_json(self) -> dict:
+        """The DESIGN.md hand-shape keys: ``{"scale": s, "finger_scale": {finger: k}}``."""
+        k = dict(self.finger_scale)
+        return {"scale": float(self.scale), "finger_scale": {f: float(k.get(f, 1.0)) for f in FINGERS}}
+
+    @classmethod
+    def from_json(cls, obj: dict | None, hand: str = "right") -> "HandShape":
+        """Parse the hand-shape keys (None: the model's hand); ValueError names a bad key."""
+        if obj is None:
+            return cls(hand=hand)
+        if not isinstance(obj, dict):
+            raise ValueError(f"hand_shape must be an object, got {obj!r}")
+        scale = obj.get("scale", 1.0)
+        fs = obj.get("finger_scale", {}) or {}
+        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not scale > 0:
+            raise ValueError(f"hand_shape: scale must be a positive number, got {scale!r}")
+        if not isinstance(fs, dict):
+            raise ValueError("hand_shape: finger_scale must be an object of finger -> factor")
+        for f, k in fs.items():
+            if f not in FINGERS:
+                raise ValueError(f"hand_shape: unknown finger {f!r} (known: {', '.join(FINGERS)})")
+            if isinstance(k, bool) or not isinstance(k, (int, float)) or not k > 0:
+                raise ValueError(f"hand_shape: finger_scale of {f} must be a positive number, got {k!r}")
+        return cls(scale=float(scale), hand=hand,
+                   finger_scale=tuple((f, float(fs[f])) for f in FINGERS if f in fs and fs[f] != 1.0))
+
 
 @dataclass
 class Kinematics:
@@ -294,6 +330,7 @@ class HandModel:
             self.lengths[f] = np.asarray(g["lengths"], float) * shape.length_factor(f)
             self.radii[f] = np.asarray(g["radii"], float) * s
         self.slots = {f: finger_angle_slots(f) for f in FINGERS}
+        self._wrist_idx = [ANGLE_INDEX[n] for n in WRIST_ANGLES]
         # the chains as arrays (FINGERS order) for local_transforms
         self._base_R = np.array([self.base[f][1] for f in FINGERS])
         self._base_p = np.array([self.base[f][0] for f in FINGERS])
@@ -313,7 +350,9 @@ class HandModel:
 
         The five chains at once: joint k of a finger turns by Rz(-abduction) Rx(flexion)
         (flexion curls toward +z, the palm; abduction toward +x, the thumb side), then its
-        bone runs along its own +y.
+        bone runs along its own +y. The hand sits on the forearm the same way, by
+        Rz(-wrist_dev) Rx(wrist_flex) about the wrist joint, so the forearm's transform in the
+        hand frame is the inverse of that turn (the identity at zero wrist angles).
         """
         a = np.asarray(angles, float)
         flex, abd = a[self._flex_idx], np.where(self._has_abd, -a[self._abd_idx], 0.0)   # (5, 3)
@@ -325,7 +364,7 @@ class HandModel:
         bones = np.zeros((N_BONES, 4, 4))
         bones[:, 3, 3] = 1.0
         bones[0] = np.eye(4)
-        fb = bones[1:].reshape(5, 3, 4, 4)
+        fb = bones[1:FOREARM_BONE].reshape(5, 3, 4, 4)
         joints = np.empty((len(JOINT_NAMES), 3))
         joints[0] = self.wrist
         fj = joints[1:].reshape(5, 4, 3)
@@ -335,6 +374,12 @@ class HandModel:
             fb[:, k, :3, :3], fb[:, k, :3, 3] = R, p
             p = p + R[:, :, 1] * self._lengths[:, k, None]
         fj[:, 3] = p
+        f, dv = a[self._wrist_idx]
+        cf, sf, cd, sd = np.cos(f), np.sin(f), np.cos(dv), np.sin(dv)
+        # (Rz(-dev) Rx(flex))^T = Rx(-flex) Rz(dev)
+        Rw = np.array([[cd, -sd, 0.0], [cf * sd, cf * cd, sf], [-sf * sd, -sf * cd, cf]])
+        bones[FOREARM_BONE, :3, :3] = Rw
+        bones[FOREARM_BONE, :3, 3] = self.wrist - Rw @ self.wrist
         return bones, joints
 
     def global_transform(self, pose: Pose) -> np.ndarray:
@@ -368,7 +413,8 @@ class HandModel:
         r0, r1 = np.asarray(fa["radii_start"]) * s, np.asarray(fa["radii_end"]) * s
         pts = [_ellipsoid_points(a0, [r0[0], r0[1] * 0.6, r0[1]]),
                _ellipsoid_points(a1, [r1[0], r1[1] * 0.6, r1[1]])]
-        pieces.append(Piece("forearm", LABELS["forearm"], 0, _hull(np.vstack(pts))))
+        # in the hand frame at zero wrist angles, where the forearm bone is the identity
+        pieces.append(Piece("forearm", LABELS["forearm"], FOREARM_BONE, _hull(np.vstack(pts))))
         for i, f in enumerate(FINGERS):
             L, r = self.lengths[f], self.radii[f]
             for k in range(3):

@@ -17,7 +17,7 @@ from .camera import Intrinsics, project
 from .config import TrackerConfig
 from .detect import Detection, HandDetector
 from .fingertips import FingertipDetector, FingertipResult
-from .model import FINGERS, HandModel, HandShape, Pose
+from .model import ANGLE_NAMES, FINGERS, HandModel, HandShape, Pose
 from .open_hand import open_hand_fingertips, open_hand_pose
 from .parse import HandParser
 from .pose import PoseEstimator
@@ -212,7 +212,7 @@ class Tracker:
     def _initial_pose(self, det: Detection) -> Pose:
         """An open hand at the detected palm centre, fingers away from the forearm."""
         rz = self._forearm_rz(det)
-        return Pose(det.palm_center.copy(), np.array([0.0, 0.0, rz or 0.0]), np.zeros(21))
+        return Pose(det.palm_center.copy(), np.array([0.0, 0.0, rz or 0.0]), np.zeros(len(ANGLE_NAMES)))
 
     def _jumped(self, det: Detection, ref: Pose) -> bool:
         """The hand is far from where the last pose puts it (a cut, or frames far apart)."""

@@ -259,13 +259,13 @@ class _ChainSegments:
 
 def _surface_samples(model: HandModel, pieces: tuple[str, ...], spacing_m: float):
     """Points about ``spacing_m`` apart (uniform by area, seeded) on the named pieces of the
-    hand frame (bone 0; mirrored for a left hand like the skin), their outward normals, and
-    whether each is on the forearm."""
+    hand frame (the palm, and the forearm at zero wrist angles; mirrored for a left hand like
+    the skin), their outward normals, and whether each is on the forearm."""
     import trimesh
 
     P, N, F = [], [], []
     for pc in model.pieces:
-        if pc.name not in pieces or pc.bone != 0:
+        if pc.name not in pieces:
             continue
         count = int(np.ceil(pc.mesh.area / spacing_m ** 2))
         x, face = trimesh.sample.sample_surface(pc.mesh, count, seed=0)

@@ -144,3 +144,42 @@ def draw_skeleton(rgb: np.ndarray, joints_px: np.ndarray, thickness: int = 1) ->
     for p in joints_px:
         cv2.circle(out, tuple(int(round(x)) for x in p), 2, (255, 255, 255), -1, cv2.LINE_AA)
     return out
+
+
+def fit_picture(depth_mm: np.ndarray, hand_mask: np.ndarray, model_labels: np.ndarray,
+                crop: int | None = 24) -> np.ndarray:
+    """The posed model over the depth (label-free fit, :mod:`tracker.fit`).
+
+    The depth is grey; where the model lies over the hand's readings it is drawn in its
+    part colours; model where the camera sees no hand is dark blue, hand readings the model
+    leaves unexplained are bright red. ``crop``: cut to the hand and model's box plus this
+    margin (px); None keeps the whole frame.
+    """
+    d = np.asarray(depth_mm, float)
+    g = depth_image(d)
+    rgb = (0.35 * g + 0.65 * g.mean(-1, keepdims=True)).astype(np.uint8)
+    model = model_labels > 0
+    both = model & hand_mask
+    rgb[both] = (0.35 * rgb[both] + 0.65 * _PALETTE[model_labels[both]]).astype(np.uint8)
+    rgb[model & ~hand_mask] = (30, 40, 150)
+    rgb[hand_mask & ~model] = (255, 40, 40)
+    if crop is None:
+        return rgb
+    ys, xs = np.nonzero(model | hand_mask)
+    if not len(ys):
+        return rgb
+    H, W = d.shape
+    y0, y1 = max(0, ys.min() - crop), min(H, ys.max() + crop + 1)
+    x0, x1 = max(0, xs.min() - crop), min(W, xs.max() + crop + 1)
+    return rgb[y0:y1, x0:x1]
+
+
+def fit_tile(picture: np.ndarray, size: int, text: str) -> np.ndarray:
+    """A fit picture letterboxed into a ``size`` x ``size`` tile with a caption."""
+    h, w = picture.shape[:2]
+    s = size / max(h, w)
+    im = cv2.resize(picture, (max(1, int(w * s)), max(1, int(h * s))), interpolation=cv2.INTER_NEAREST)
+    tile = np.full((size, size, 3), 255, np.uint8)
+    oy, ox = (size - im.shape[0]) // 2, (size - im.shape[1]) // 2
+    tile[oy:oy + im.shape[0], ox:ox + im.shape[1]] = im
+    return caption(tile, text)

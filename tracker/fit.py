@@ -1,0 +1,268 @@
+"""Does the posed model explain the depth? The label-free fit measure (beyond the paper).
+
+The paper's loop never checks its pose against what the camera sees; model-based trackers that
+work on real hands all do (Oikonomidis et al. 2011, Tagliasacchi et al. 2015, Taylor et al.
+2016): the model must explain the data (*data to model*) and must not be where the data is not
+(*model to data*). Both are measured here, exactly as ``docs/conventions.md`` defines them, so
+that any recording, annotated or not, can be scored:
+
+* the hand's points (:func:`segment_hand`): the readings within ``band_mm`` of the nearest
+  reading that survives a 5 x 5 opening, the largest 8-connected blob of them whose nearest
+  reading is within ``blob_near_mm`` of it, cut to ``cut_m`` from the blob's nearest point;
+* data to model: the median distance of those points to the posed skin (:class:`SkinDistance`);
+* model to data: the share of the posed palm and finger skin vertices whose pixel, dilated by
+  ``slack_m``, holds no hand reading at or in front of the vertex plus ``behind_mm``;
+* a frame fits when data to model < ``max_data_to_model_mm`` and model to data <
+  ``max_model_to_data``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .camera import Intrinsics, backproject, project
+from .config import FitConfig
+from .model import FINGERS, FOREARM_BONE, LABELS, HandModel, Kinematics, Pose
+
+
+@dataclass
+class HandPoints:
+    """The hand's readings in one frame (:func:`segment_hand`)."""
+
+    mask: np.ndarray        # (H, W) bool
+    depth_mm: np.ndarray    # (H, W) float32, the hand's readings, 0 elsewhere
+    points: np.ndarray      # (N, 3) metres, camera frame
+    pixels: np.ndarray      # (N, 2) (row, column)
+
+    @property
+    def found(self) -> bool:
+        return len(self.points) > 0
+
+
+def segment_hand(depth_mm: np.ndarray, K: Intrinsics, config: FitConfig = FitConfig()) -> HandPoints:
+    """The hand as the nearest object, for the label-free fit (definition in the module doc).
+
+    Parameters
+    ----------
+    depth_mm : (H, W) array
+        Depth in mm, 0 = no reading.
+    K : Intrinsics
+        Of ``depth_mm``.
+    config : FitConfig
+
+    Returns
+    -------
+    HandPoints, empty when the frame has no reading that survives the opening.
+    """
+    d = np.asarray(depth_mm, np.float32)
+    H, W = d.shape
+    valid = d > 0
+    inf = np.float32(np.inf)
+    far = np.where(valid, d, inf)
+    k = config.opening_px
+    # the opening keeps near readings only where a k x k block of them is: its nearest
+    # surviving reading is the least of the k x k maxima of depth
+    z_near = float(cv2.dilate(far, np.ones((k, k), np.uint8)).min())
+    empty = HandPoints(np.zeros((H, W), bool), np.zeros((H, W), np.float32),
+                       np.empty((0, 3)), np.empty((0, 2), int))
+    if not np.isfinite(z_near):
+        return empty
+    band = valid & (d <= z_near + config.band_mm)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(band.astype(np.uint8), connectivity=8)
+    flat = lab.ravel()
+    nearest = np.full(n, np.inf)
+    np.minimum.at(nearest, flat, far.ravel())
+    area = stats[:, cv2.CC_STAT_AREA].astype(float)
+    area[0] = -1.0
+    area[nearest > z_near + config.blob_near_mm] = -1.0
+    best = int(np.argmax(area))
+    if area[best] <= 0:
+        return empty
+    idx = np.flatnonzero(flat == best)
+    v, u = np.divmod(idx, W)
+    z = d.ravel()[idx].astype(np.float64)
+    pts = backproject(u, v, z * 1e-3, K)
+    near = pts[np.argmin(z)]
+    keep = np.einsum("ij,ij->i", pts - near, pts - near) <= config.cut_m ** 2
+    idx, pts = idx[keep], pts[keep]
+    mask = np.zeros(H * W, bool)
+    mask[idx] = True
+    hand_depth = np.zeros(H * W, np.float32)
+    hand_depth[idx] = d.ravel()[idx]
+    return HandPoints(mask.reshape(H, W), hand_depth.reshape(H, W), pts,
+                      np.stack([idx // W, idx % W], 1))
+
+
+# --------------------------------------------------------------------------- skin distance
+
+def _piece_samples(piece, spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points about ``spacing_m`` apart on a skin piece (its bone's frame), with the piece's
+    vertices, and their outward normals."""
+    import trimesh
+
+    count = int(np.ceil(piece.mesh.area / spacing_m ** 2))
+    x, face = trimesh.sample.sample_surface(piece.mesh, count, seed=0)
+    return (np.vstack([np.asarray(x), piece.mesh.vertices]),
+            np.vstack([piece.mesh.face_normals[face], piece.mesh.vertex_normals]))
+
+
+class SkinDistance:
+    """Distances of points to a model's posed skin.
+
+    The finger phalanges are tapered capsules (:func:`tracker.model.tapered_capsule`): the
+    distance to one is that to its axis segment less the radius interpolated along it, exact
+    up to the mesh's facets. The palm and the forearm are rigid pieces of other shapes: each
+    is sampled densely once (``spacing_m``) into a k-d tree of its bone's frame.
+
+    Parameters
+    ----------
+    model : HandModel
+    spacing_m : float
+        Spacing of the palm and forearm samples.
+    """
+
+    #: palm and forearm samples are first searched within this distance (m)
+    search_bound_m = 0.03
+
+    def __init__(self, model: HandModel, spacing_m: float = 0.0015):
+        self.model = model
+        # the rigid pieces that are not capsules: the palm (bone 0) and the forearm
+        self.rigid = [pc for pc in model.pieces if pc.bone in (0, FOREARM_BONE)]
+        self.samples, self.normals, self.trees = [], [], []
+        for pc in self.rigid:
+            x, n = _piece_samples(pc, spacing_m)
+            self.samples.append(x)
+            self.normals.append(n)
+            self.trees.append(cKDTree(x))
+        r = np.array([model.radii[f] for f in FINGERS])              # (5, 4)
+        L = np.array([model.lengths[f] for f in FINGERS])            # (5, 3)
+        self.r0 = r[:, :3].ravel()                                   # (15,)
+        self.r1 = r[:, 1:].ravel()
+        # the distal capsule's far sphere touches the fingertip, so its axis ends short of it
+        self.seg_len = L.copy()
+        self.seg_len[:, 2] = np.maximum(L[:, 2] - r[:, 3], 1e-4)
+        self.seg_len = self.seg_len.ravel()
+
+    def segments(self, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
+        """Start points and axis vectors (15, 3) of the 15 phalanx capsules of a pose."""
+        B = kin.bones[1:FOREARM_BONE]                                 # (15, 4, 4)
+        return B[:, :3, 3], B[:, :3, 1] * self.seg_len[:, None]
+
+    def finger_distance(self, points: np.ndarray, kin: Kinematics):
+        """Signed distance (N, 15) of points to each phalanx surface, and the position t in
+        [0, 1] of the nearest point along each axis (N, 15)."""
+        a, ab = self.segments(kin)
+        ap = points[:, None, :] - a[None]                             # (N, 15, 3)
+        l2 = (self.seg_len ** 2)[None]
+        t = np.clip(np.einsum("nsk,sk->ns", ap, ab) / l2, 0.0, 1.0)
+        axis_d = np.linalg.norm(ap - t[..., None] * ab[None], axis=-1)
+        return axis_d - (self.r0 + t * (self.r1 - self.r0)), t
+
+    def rigid_distance(self, points: np.ndarray, kin: Kinematics, upper: float = np.inf):
+        """Distance (R, N) of points to the samples of each rigid piece (palm, forearm) and the
+        nearest sample's index (R, N) (index = len(samples) beyond ``upper``)."""
+        d, idx = [], []
+        for pc, tree in zip(self.rigid, self.trees):
+            B = kin.bones[pc.bone]
+            di, ii = tree.query((points - B[:3, 3]) @ B[:3, :3], distance_upper_bound=upper)
+            d.append(di)
+            idx.append(ii)
+        return np.array(d), np.array(idx)
+
+    def distance(self, points: np.ndarray, pose: Pose, kin: Kinematics | None = None) -> np.ndarray:
+        """Unsigned distance (N,) of points (N, 3) to the posed skin."""
+        kin = kin or self.model.forward(pose)
+        d = np.abs(self.finger_distance(points, kin)[0]).min(1)
+        # the tree search is quick within a bound; the few points beyond it are searched again
+        d = np.minimum(d, self.rigid_distance(points, kin, upper=self.search_bound_m)[0].min(0))
+        far = d > self.search_bound_m
+        if far.any():
+            d[far] = np.minimum(d[far], self.rigid_distance(points[far], kin)[0].min(0))
+        return d
+
+
+# --------------------------------------------------------------------------- the measure
+
+@dataclass
+class Fit:
+    """How well a pose explains one frame (module doc)."""
+
+    data_to_model_mm: float      # median distance of the hand's points to the skin
+    model_to_data: float         # share (0..1) of palm and finger skin vertices where no hand is
+    ok: bool
+
+    def to_json(self) -> dict:
+        return {"data_to_model_mm": round(float(self.data_to_model_mm), 3),
+                "model_to_data": round(float(self.model_to_data), 4), "ok": bool(self.ok)}
+
+    @classmethod
+    def none(cls) -> "Fit":
+        """No pose (no hand found) against a frame: nothing is explained."""
+        return cls(float("inf"), 1.0, False)
+
+
+def free_space_depth(hand_depth_mm: np.ndarray, slack_px: int) -> np.ndarray:
+    """The nearest hand reading within ``slack_px`` of each pixel (mm; inf where none)."""
+    far = np.where(hand_depth_mm > 0, hand_depth_mm, np.inf).astype(np.float32)
+    if slack_px <= 0:
+        return far
+    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * slack_px + 1, 2 * slack_px + 1))
+    return cv2.erode(far, disk)
+
+
+def model_to_data_share(vertices: np.ndarray, near_mm: np.ndarray, K: Intrinsics,
+                        behind_mm: float) -> float:
+    """Share of ``vertices`` (N, 3) whose pixel holds no reading of ``near_mm`` (the output of
+    :func:`free_space_depth`) at or in front of the vertex plus ``behind_mm``."""
+    uv = np.rint(project(vertices, K)).astype(int)
+    H, W = near_mm.shape
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H) & (vertices[:, 2] < 0)
+    seen = np.full(len(vertices), np.inf)
+    seen[inside] = near_mm[uv[inside, 1], uv[inside, 0]]
+    return float(np.mean(~(seen <= -vertices[:, 2] * 1e3 + behind_mm)))
+
+
+class FitMeasure:
+    """The label-free fit of poses of one model (module doc).
+
+    Parameters
+    ----------
+    model : HandModel
+    config : FitConfig
+    """
+
+    def __init__(self, model: HandModel, config: FitConfig = FitConfig()):
+        self.model = model
+        self.cfg = config
+        self.skin = SkinDistance(model, config.sample_spacing_m)
+        lab = model.skin.label
+        self._hand_vertices = (lab >= LABELS["palm"]) & (lab <= LABELS["pinky"])
+
+    def slack_px(self, hand: HandPoints, K: Intrinsics) -> int:
+        """``slack_m`` in pixels at the hand's median depth."""
+        z = float(np.median(-hand.points[:, 2]))
+        return int(round(self.cfg.slack_m * K.fx / max(z, 1e-3)))
+
+    def measure(self, pose: Pose | None, hand: HandPoints, K: Intrinsics,
+                max_points: int | None = None) -> Fit:
+        """The fit of ``pose`` to the hand points of one frame.
+
+        ``max_points`` evenly subsamples the hand's points for data to model (the tracker's
+        per-frame use; the median hardly moves).
+        """
+        if pose is None or not hand.found:
+            return Fit.none()
+        cfg = self.cfg
+        pts = hand.points
+        if max_points and len(pts) > max_points:
+            pts = pts[np.linspace(0, len(pts) - 1, max_points).astype(int)]
+        kin = self.model.forward(pose)
+        d2m = float(np.median(self.skin.distance(pts, pose, kin))) * 1e3
+        verts = self.model.posed_vertices(pose, kin.bones)[self._hand_vertices]
+        near = free_space_depth(hand.depth_mm, self.slack_px(hand, K))
+        m2d = model_to_data_share(verts, near, K, cfg.behind_mm)
+        return Fit(d2m, m2d, d2m < cfg.max_data_to_model_mm and m2d < cfg.max_model_to_data)
