@@ -232,8 +232,72 @@ class FitConfig:
     #: a frame fits when data to model < max_data_to_model_mm and model to data < max_model_to_data
     max_data_to_model_mm: float = 8.0
     max_model_to_data: float = 0.15
-    #: spacing of the palm and forearm surface samples for the distance to the skin (m)
+    #: the distance to the palm and forearm skin: spacing of their surface samples and of
+    #: their distance grids (m)
     sample_spacing_m: float = 0.0015
+    grid_step_m: float = 0.002
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Whole-pose refinement against the depth (tracker.refine). Weights are per mean squared
+    residual in m^2 (data, silhouette, free space), per squared tip error (m^2), and per
+    squared change from the reference pose (m^2, rad^2)."""
+
+    #: iterations on a tracked frame (from the paper stages' pose) and after a start
+    iterations: int = 3
+    start_iterations: int = 8
+    #: the hand's silhouette is dilated by this (px) before model samples off it are pulled in
+    silhouette_slack_px: int = 1
+    #: Levenberg-Marquardt damping at the start, and the step (largest parameter change) below
+    #: which it has converged
+    damping: float = 1e-2
+    converged: float = 2e-4
+    #: largest step of one iteration: translation (m), rotation, finger and wrist angles (rad)
+    max_step: tuple = (0.01, 0.15, 0.3, 0.15)
+    #: the hand's points used (evenly drawn)
+    max_points: int = 400
+    data_weight: float = 1.0
+    #: Cauchy scale of the data residuals (m)
+    data_sigma_m: float = 0.01
+    #: choosing among starts (PoseRefiner.score): data-to-model distances are capped at
+    #: data_cap_m; the scales of the mean capped distance (m), of the share of skin off the
+    #: hand, and of the distance of the model's tips to named ones (m)
+    data_cap_m: float = 0.015
+    score_scales: tuple = (0.003, 0.05, 0.01)
+    #: a start's per-finger search (PoseRefiner.finger_search): the MCP and PIP flexions tried
+    #: for each of the four fingers (degrees), and the thumb's CMC flexion, CMC abduction and
+    #: MCP flexion
+    search_grid_deg: tuple = (0.0, 30.0, 60.0, 90.0)
+    search_thumb_deg: tuple = ((-10.0, 20.0, 50.0), (-10.0, 20.0, 50.0), (0.0, 30.0, 60.0))
+    silhouette_weight: float = 1.0
+    free_space_weight: float = 0.5
+    free_space_margin_m: float = 0.015
+    tip_weight: float = 0.1
+    prior_translation: float = 1e-3
+    prior_rotation: float = 1e-5
+    prior_finger: float = 1e-6
+    prior_wrist: float = 1e-6
+    #: skin samples per cm^2 for the silhouette and free-space terms; the forearm's only
+    #: within this of the wrist
+    silhouette_samples: float = 1.0
+    forearm_reach_m: float = 0.08
+
+
+@dataclass(frozen=True)
+class HypothesisConfig:
+    """Candidate starts (tracker.hypotheses), each refined briefly; the best fit is kept."""
+
+    #: turns in the image plane of the stages' pose (degrees)
+    rz_steps_deg: tuple = (-40.0, 40.0)
+    #: fingers curled by these shares of the way to a fist (free angles as PoseConfig's)
+    curl_shares: tuple = (0.6,)
+    curled_free_deg: tuple = ((38.0, 12.0, 45.0), (82.0, 0.0, 98.0), (82.0, 0.0, 98.0),
+                              (82.0, 0.0, 98.0), (82.0, 0.0, 98.0))
+    #: refinement iterations given to each candidate, then to the best
+    brief_iterations: int = 3
+    #: the fit stays bad this many frames: try the candidates again
+    recover_after: int = 3
 
 
 @dataclass(frozen=True)
@@ -243,6 +307,15 @@ class TrackerConfig:
     fingertips: FingertipConfig = field(default_factory=FingertipConfig)
     pose: PoseConfig = field(default_factory=PoseConfig)
     fit: FitConfig = field(default_factory=FitConfig)
+    refine: RefineConfig = field(default_factory=RefineConfig)
+    hypotheses: HypothesisConfig = field(default_factory=HypothesisConfig)
+    #: refine the paper stages' pose against the depth (tracker.refine; False: the paper's
+    #: stages alone, as before)
+    refine_pose: bool = True
+    #: the tracker's own hand: the detected object within this of the palm centre (m, scale 1)
+    hand_reach_m: float = 0.2
+    #: the tracker's per-frame fit measures this many of the hand's points
+    fit_points: int = 600
     #: wider frames are tracked at 1/2, 1/3, ... of their size, to at most this width (px)
     max_width: int = 320
     #: frames without a hand after which the tracker starts again from an open hand

@@ -19,6 +19,7 @@ that any recording, annotated or not, can be scored:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -26,7 +27,7 @@ from scipy.spatial import cKDTree
 
 from .camera import Intrinsics, backproject, project
 from .config import FitConfig
-from .model import FINGERS, FOREARM_BONE, LABELS, HandModel, Kinematics, Pose
+from .model import FINGERS, FOREARM_BONE, LABELS, HandModel, HandShape, Kinematics, Pose
 
 
 @dataclass
@@ -82,19 +83,11 @@ def segment_hand(depth_mm: np.ndarray, K: Intrinsics, config: FitConfig = FitCon
     best = int(np.argmax(area))
     if area[best] <= 0:
         return empty
-    idx = np.flatnonzero(flat == best)
-    v, u = np.divmod(idx, W)
-    z = d.ravel()[idx].astype(np.float64)
-    pts = backproject(u, v, z * 1e-3, K)
-    near = pts[np.argmin(z)]
-    keep = np.einsum("ij,ij->i", pts - near, pts - near) <= config.cut_m ** 2
-    idx, pts = idx[keep], pts[keep]
-    mask = np.zeros(H * W, bool)
-    mask[idx] = True
-    hand_depth = np.zeros(H * W, np.float32)
-    hand_depth[idx] = d.ravel()[idx]
-    return HandPoints(mask.reshape(H, W), hand_depth.reshape(H, W), pts,
-                      np.stack([idx // W, idx % W], 1))
+    blob = (lab == best)
+    i = int(np.argmin(np.where(blob, far, inf)))
+    v, u = divmod(i, W)
+    near = backproject(u, v, float(d[v, u]) * 1e-3, K)
+    return region_points(d, blob, K, near, config.cut_m)
 
 
 # --------------------------------------------------------------------------- skin distance
@@ -110,34 +103,113 @@ def _piece_samples(piece, spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
             np.vstack([piece.mesh.face_normals[face], piece.mesh.vertex_normals]))
 
 
+class DistanceGrid:
+    """Signed distance to one rigid skin piece, tabulated on a grid of its bone's frame.
+
+    Built once from a dense surface sample (``spacing_m`` apart): each grid node holds its
+    distance to the nearest sample, negative inside (the sample's outward normal faces away);
+    a lookup is trilinear, and the outward normal is the interpolated gradient. Points
+    outside the grid get inf.
+
+    Parameters
+    ----------
+    piece : tracker.model.Piece
+    spacing_m : float
+        Of the surface sample.
+    step_m : float
+        Of the grid.
+    margin_m : float
+        The grid reaches this far beyond the piece.
+    y_range : (float, float), optional
+        Only this span of the bone frame's y (the forearm's end near the wrist).
+    """
+
+    def __init__(self, piece, spacing_m: float, step_m: float, margin_m: float,
+                 y_range: tuple[float, float] | None = None):
+        x, n = _piece_samples(piece, spacing_m)
+        self.samples, self.normals = x, n
+        self.tree = cKDTree(x, leafsize=32)
+        lo, hi = piece.mesh.bounds[0] - margin_m, piece.mesh.bounds[1] + margin_m
+        if y_range is not None:
+            lo[1], hi[1] = max(lo[1], y_range[0]), min(hi[1], y_range[1])
+        self.origin, self.step = lo, step_m
+        axes = [np.arange(lo[k], hi[k] + step_m, step_m) for k in range(3)]
+        G = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+        d, i = self.tree.query(G)
+        inside = np.einsum("ij,ij->i", G - x[i], n[i]) < 0
+        self.shape = tuple(len(a) for a in axes)
+        self.values = np.where(inside, -d, d).reshape(self.shape)
+        self.grad = np.stack(np.gradient(self.values, step_m), -1)
+        self._flat_values, self._flat_grad = self.values.ravel(), self.grad.reshape(-1, 3)
+        self._corners = np.array([[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)], bool)
+        self._corner_offsets = (self._corners[:, 0] * self.shape[1] + self._corners[:, 1]) * \
+            self.shape[2] + self._corners[:, 2]
+
+    def lookup(self, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distance (N,) and unit outward normal (N, 3) at points of the bone frame."""
+        f = (local - self.origin) / self.step
+        i0 = np.floor(f).astype(int)
+        top = np.array(self.shape) - 1
+        ok = np.all((i0 >= 0) & (i0 < top), axis=1)
+        i0 = np.clip(i0, 0, top - 1)
+        w = f - i0
+        # the 8 corners of each point's cell at once: flat indices and trilinear weights
+        base = (i0[:, 0] * self.shape[1] + i0[:, 1]) * self.shape[2] + i0[:, 2]
+        idx = base[:, None] + self._corner_offsets
+        wc = np.prod(np.where(self._corners[None], w[:, None, :], 1.0 - w[:, None, :]), axis=2)
+        d = np.einsum("nc,nc->n", wc, self._flat_values[idx])
+        g = np.einsum("nc,nck->nk", wc, self._flat_grad[idx])
+        g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12)
+        d[~ok] = np.inf
+        return d, g
+
+
+@lru_cache(maxsize=4)
+def _grids(hand: str, spacing_m: float, step_m: float) -> tuple[DistanceGrid, ...]:
+    """The palm's and the forearm's distance grids of a hand of scale 1 (built once a side:
+    they scale with the hand, as distances do)."""
+    model = HandModel(HandShape(hand=hand))
+    w = model.wrist[1]
+    out = []
+    for pc in model.pieces:
+        if pc.bone == 0:
+            out.append(DistanceGrid(pc, spacing_m, step_m, SkinDistance.grid_margin_m))
+        elif pc.bone == FOREARM_BONE:
+            # the forearm only near the wrist: the hand's points reach no farther
+            out.append(DistanceGrid(pc, spacing_m, step_m, SkinDistance.grid_margin_m,
+                                    (w - SkinDistance.forearm_reach_m, w + SkinDistance.grid_margin_m)))
+    return tuple(out)
+
+
 class SkinDistance:
     """Distances of points to a model's posed skin.
 
     The finger phalanges are tapered capsules (:func:`tracker.model.tapered_capsule`): the
     distance to one is that to its axis segment less the radius interpolated along it, exact
     up to the mesh's facets. The palm and the forearm are rigid pieces of other shapes: each
-    is sampled densely once (``spacing_m``) into a k-d tree of its bone's frame.
+    has a signed-distance grid in its bone's frame (:class:`DistanceGrid`), and beyond the
+    grids the distance to their dense samples.
 
     Parameters
     ----------
     model : HandModel
     spacing_m : float
         Spacing of the palm and forearm samples.
+    step_m : float
+        Of the distance grids.
     """
 
-    #: palm and forearm samples are first searched within this distance (m)
-    search_bound_m = 0.03
+    #: the grids reach this far beyond the palm and forearm, and the forearm's this far from
+    #: the wrist (m, at scale 1; the grids are a scale-1 hand's, looked up at x / scale)
+    grid_margin_m = 0.02
+    forearm_reach_m = 0.22
 
-    def __init__(self, model: HandModel, spacing_m: float = 0.0015):
+    def __init__(self, model: HandModel, spacing_m: float = 0.0015, step_m: float = 0.002):
         self.model = model
         # the rigid pieces that are not capsules: the palm (bone 0) and the forearm
         self.rigid = [pc for pc in model.pieces if pc.bone in (0, FOREARM_BONE)]
-        self.samples, self.normals, self.trees = [], [], []
-        for pc in self.rigid:
-            x, n = _piece_samples(pc, spacing_m)
-            self.samples.append(x)
-            self.normals.append(n)
-            self.trees.append(cKDTree(x))
+        self.grids = _grids(model.shape.hand, spacing_m, step_m)
+        self.scale = model.shape.scale
         r = np.array([model.radii[f] for f in FINGERS])              # (5, 4)
         L = np.array([model.lengths[f] for f in FINGERS])            # (5, 3)
         self.r0 = r[:, :3].ravel()                                   # (15,)
@@ -162,26 +234,28 @@ class SkinDistance:
         axis_d = np.linalg.norm(ap - t[..., None] * ab[None], axis=-1)
         return axis_d - (self.r0 + t * (self.r1 - self.r0)), t
 
-    def rigid_distance(self, points: np.ndarray, kin: Kinematics, upper: float = np.inf):
-        """Distance (R, N) of points to the samples of each rigid piece (palm, forearm) and the
-        nearest sample's index (R, N) (index = len(samples) beyond ``upper``)."""
-        d, idx = [], []
-        for pc, tree in zip(self.rigid, self.trees):
+    def rigid_distance(self, points: np.ndarray, kin: Kinematics):
+        """Signed distance (R, N) of points to each rigid piece (palm, forearm; inf beyond its
+        grid) and the outward normal there (R, N, 3), camera frame."""
+        d = np.empty((len(self.rigid), len(points)))
+        n = np.empty((len(self.rigid), len(points), 3))
+        for r, (pc, grid) in enumerate(zip(self.rigid, self.grids)):
             B = kin.bones[pc.bone]
-            di, ii = tree.query((points - B[:3, 3]) @ B[:3, :3], distance_upper_bound=upper)
-            d.append(di)
-            idx.append(ii)
-        return np.array(d), np.array(idx)
+            d[r], nl = grid.lookup((points - B[:3, 3]) @ B[:3, :3] / self.scale)
+            n[r] = nl @ B[:3, :3].T
+        return d * self.scale, n
 
     def distance(self, points: np.ndarray, pose: Pose, kin: Kinematics | None = None) -> np.ndarray:
         """Unsigned distance (N,) of points (N, 3) to the posed skin."""
         kin = kin or self.model.forward(pose)
         d = np.abs(self.finger_distance(points, kin)[0]).min(1)
-        # the tree search is quick within a bound; the few points beyond it are searched again
-        d = np.minimum(d, self.rigid_distance(points, kin, upper=self.search_bound_m)[0].min(0))
-        far = d > self.search_bound_m
-        if far.any():
-            d[far] = np.minimum(d[far], self.rigid_distance(points[far], kin)[0].min(0))
+        d = np.minimum(d, np.abs(self.rigid_distance(points, kin)[0]).min(0))
+        # beyond every grid and far from the fingers: the nearest palm or forearm sample
+        far = d > self.grid_margin_m
+        for pc, grid in zip(self.rigid, self.grids) if far.any() else ():
+            B = kin.bones[pc.bone]
+            local = (points[far] - B[:3, 3]) @ B[:3, :3] / self.scale
+            d[far] = np.minimum(d[far], grid.tree.query(local)[0] * self.scale)
         return d
 
 
@@ -238,7 +312,7 @@ class FitMeasure:
     def __init__(self, model: HandModel, config: FitConfig = FitConfig()):
         self.model = model
         self.cfg = config
-        self.skin = SkinDistance(model, config.sample_spacing_m)
+        self.skin = SkinDistance(model, config.sample_spacing_m, config.grid_step_m)
         lab = model.skin.label
         self._hand_vertices = (lab >= LABELS["palm"]) & (lab <= LABELS["pinky"])
 
@@ -266,3 +340,23 @@ class FitMeasure:
         near = free_space_depth(hand.depth_mm, self.slack_px(hand, K))
         m2d = model_to_data_share(verts, near, K, cfg.behind_mm)
         return Fit(d2m, m2d, d2m < cfg.max_data_to_model_mm and m2d < cfg.max_model_to_data)
+
+
+def region_points(depth_mm: np.ndarray, mask: np.ndarray, K: Intrinsics, center: np.ndarray,
+                  radius_m: float) -> HandPoints:
+    """The readings of ``mask`` within ``radius_m`` (3D) of ``center``: the tracker's own hand
+    (the detected object around the detected palm; the label-free measure's segmentation,
+    :func:`segment_hand`, takes the nearest object instead)."""
+    d = np.asarray(depth_mm, np.float32)
+    H, W = d.shape
+    idx = np.flatnonzero((mask & (d > 0)).ravel())
+    v, u = np.divmod(idx, W)
+    pts = backproject(u, v, d.ravel()[idx].astype(np.float64) * 1e-3, K)
+    off = pts - np.asarray(center, float)
+    keep = np.einsum("ij,ij->i", off, off) <= radius_m ** 2
+    idx, pts = idx[keep], pts[keep]
+    m = np.zeros(H * W, bool)
+    m[idx] = True
+    hd = np.zeros(H * W, np.float32)
+    hd[idx] = d.ravel()[idx]
+    return HandPoints(m.reshape(H, W), hd.reshape(H, W), pts, np.stack([idx // W, idx % W], 1))

@@ -1,9 +1,11 @@
-"""The per-frame tracker: the loop of the paper's Fig. 1.
+"""The per-frame tracker: the loop of the paper's Fig. 1, closed against the depth.
 
 detect (section 5) -> parse against the previous pose (section 6) -> fingertips (section 7) ->
-global rotation and IK (section 8); the fitted pose is the next frame's reference. The tracker
-starts itself on the first frame with a hand (an open hand facing the camera, turned along the
-forearm, as in the paper), and starts again by itself when the hand has been lost.
+global rotation and IK (section 8) -> beyond the paper, the whole pose refined against the
+depth (tracker.refine) and its fit measured (tracker.fit); the fitted pose is the next frame's
+reference. The tracker starts itself on the first frame with a hand, and starts again by itself
+when the hand has been lost. A start, or a fit that stays bad, tries several candidate poses
+(tracker.hypotheses) and keeps the one that explains the depth best.
 """
 
 from __future__ import annotations
@@ -17,12 +19,15 @@ from .camera import Intrinsics, project
 from .config import TrackerConfig
 from .detect import Detection, HandDetector
 from .fingertips import FingertipDetector, FingertipResult
+from .fit import Fit, FitMeasure, HandPoints, region_points
+from .hypotheses import start_poses
 from .model import ANGLE_NAMES, FINGERS, HandModel, HandShape, Pose
 from .open_hand import open_hand_fingertips, open_hand_pose
 from .parse import HandParser
 from .pose import PoseEstimator
+from .refine import FrameData, PoseRefiner
 
-STAGES = ("detect", "parse", "fingertips", "pose")
+STAGES = ("detect", "parse", "fingertips", "pose", "refine", "fit")
 
 
 @dataclass
@@ -42,6 +47,9 @@ class HandState:
     initialized: bool = False                 # True on a frame where the tracker (re)started
     detection: Detection | None = None
     tips: FingertipResult | None = None
+    fit: Fit | None = None                    # how well the pose explains the frame
+    shape: HandShape | None = None            # the hand's size and side
+    targets: dict = field(default_factory=dict)   # the 3D targets the model's tips were fitted to
 
     def to_json(self) -> dict:
         """One line of the track output (DESIGN.md)."""
@@ -56,6 +64,9 @@ class HandState:
         out["fingertips_px"] = {f: vec(self.fingertips_px.get(f)) for f in FINGERS}
         out["model_fingertips"] = {f: vec(self.model_fingertips.get(f)) for f in FINGERS} \
             if self.model_fingertips else {f: None for f in FINGERS}
+        if self.shape is not None:
+            out["hand_shape"] = self.shape.to_json()
+        out["fit"] = (self.fit or Fit.none()).to_json()
         out["timing_ms"] = {k: round(float(v), 3) for k, v in self.timing_ms.items()}
         return out
 
@@ -97,11 +108,14 @@ class Tracker:
         self.parser = HandParser(intrinsics, self.model, config.parse)
         self.fingertip_detector = FingertipDetector(config.fingertips, scale=shape.scale, model=self.model)
         self.estimator = PoseEstimator(intrinsics, self.model, config.pose)
+        self.fit_measure = FitMeasure(self.model, config.fit)
+        self.refiner = PoseRefiner(self.model, config.refine, skin=self.fit_measure.skin)
         self.parse_mode, self.pose_mode, self.fps = parse_mode, pose_mode, fps
         self.frame = 0
         self._pose: Pose | None = None
         self._previous: Pose | None = None
         self._lost = 0
+        self._bad = 0                 # consecutive frames whose fit is not ok
         self._last_t = -np.inf
 
     @property
@@ -111,7 +125,7 @@ class Tracker:
     def reset(self) -> None:
         """Forget the hand: the next frame with a hand starts the tracker again."""
         self._pose = self._previous = None
-        self._lost = 0
+        self._lost = self._bad = 0
         self.detector.reset()
 
     def close(self) -> None:
@@ -148,7 +162,8 @@ class Tracker:
             if self._lost > self.config.lost_frames:
                 self._pose = self._previous = None
             timing["total"] = (time.perf_counter() - t0) * 1e3
-            return HandState(frame=frame, t=t, hand_found=False, timing_ms=timing, detection=det)
+            return HandState(frame=frame, t=t, hand_found=False, timing_ms=timing, detection=det,
+                             shape=self.model.shape)
         self._lost = 0
         init = self._pose is None
         ref = self._initial_pose(det) if init else self._predicted()
@@ -164,6 +179,8 @@ class Tracker:
         for _ in range(passes):
             state = self._track(det, ref, timing, depth_mm, named)
             ref = state.pose
+        self._close_loop(state, det, depth_mm, timing, named=named is not None,
+                         start=init or self._bad >= self.config.hypotheses.recover_after)
         state.frame, state.t, state.initialized = frame, t, init
         self._last_t = t
         if s > 1:
@@ -173,6 +190,60 @@ class Tracker:
         timing["total"] = (time.perf_counter() - t0) * 1e3
         state.timing_ms = timing
         return state
+
+    # ---- beyond the paper: the pose against the depth
+    def hand_points(self, det: Detection, depth_mm: np.ndarray) -> HandPoints:
+        """The tracker's hand: the detected object's readings within ``hand_reach_m`` of the
+        detected palm centre (at the working resolution)."""
+        mask = det.object_mask if det.object_mask is not None else det.mask
+        return region_points(depth_mm, mask, self.K, det.palm_center,
+                             self.config.hand_reach_m * self.model.shape.scale)
+
+    def _others(self, det: Detection) -> dict[str, Pose]:
+        """Starts beside the stages' pose: the forearm's open-hand guess and the last pose."""
+        out = {"forearm": self._initial_pose(det)}
+        if self._pose is not None:
+            out["previous"] = self._pose
+        return out
+
+    def _close_loop(self, state: HandState, det: Detection, depth_mm: np.ndarray, timing: dict,
+                    start: bool, named: bool = False) -> None:
+        """Refine ``state.pose`` against the frame (after candidate starts when ``start``) and
+        measure its fit; updates ``state`` in place. ``named``: the tips are an open hand's,
+        named by their order (tracker.open_hand), and count in the choice of a start."""
+        cfg = self.config
+        t0 = time.perf_counter()
+        hand = self.hand_points(det, depth_mm)
+        if cfg.refine_pose and hand.found:
+            data = FrameData.build(hand, self.K, cfg.refine.max_points,
+                                   slack_px=cfg.refine.silhouette_slack_px, seed=self.frame)
+            pose, tips = state.pose, state.targets
+            if start:
+                # candidates refined briefly on the depth alone, the best kept (the tips, when
+                # an open hand's were named, count in the choice); then that one refined on
+                best = None
+                named = tips if named else None
+                for name, cand in start_poses(pose, self.model, cfg.hypotheses, self._others(det)):
+                    r = self.refiner.refine(cand, data, iterations=cfg.hypotheses.brief_iterations)
+                    score = self.refiner.score(r, named)
+                    if best is None or score < best[0]:
+                        best = (score, r, name)
+                pose = self.refiner.finger_search(best[1].pose, data)
+                state.pose = self.refiner.refine(pose, data, tips=named,
+                                                 iterations=cfg.refine.start_iterations).pose
+            else:
+                # the depth alone: on the synthetic sequences the detected tips, pulled in
+                # too, made the pose worse (their visible-surface offsets are not exact)
+                state.pose = self.refiner.refine(pose, data).pose
+            kin = self.model.forward(state.pose)
+            state.model_fingertips = {f: kin.fingertips[i] for i, f in enumerate(FINGERS)}
+        t1 = time.perf_counter()
+        state.fit = self.fit_measure.measure(state.pose, hand, self.K, max_points=cfg.fit_points) \
+            if hand.found else Fit.none()
+        self._bad = 0 if state.fit.ok else self._bad + 1
+        state.shape = self.model.shape
+        timing["refine"] = (t1 - t0) * 1e3
+        timing["fit"] = (time.perf_counter() - t1) * 1e3
 
     def _track(self, det: Detection, ref: Pose, timing: dict, depth_mm: np.ndarray,
                named: dict | None = None) -> HandState:
@@ -189,7 +260,7 @@ class Tracker:
                                       rotation_hint=ctx.pose.rotation, depth_mm=depth_mm,
                                       rotation=None if named is None else ref.rotation)
         t4 = time.perf_counter()
-        for k, dt in zip(STAGES[1:], (t2 - t1, t3 - t2, t4 - t3)):
+        for k, dt in zip(STAGES[1:4], (t2 - t1, t3 - t2, t4 - t3)):
             timing[k] = timing.get(k, 0.0) + dt * 1e3
         model_tips = self.model.forward(res.pose).fingertips
         # a tip the pose stage did not believe (a curled finger's knuckle) is not reported
@@ -199,7 +270,8 @@ class Tracker:
             fingertips={f: (positions[f] if f in kept else None) for f in FINGERS},
             fingertips_px={f: (tips.tips[f].pixel if f in kept else None) for f in FINGERS},
             model_fingertips={f: model_tips[i] for i, f in enumerate(FINGERS)},
-            labels=labels, points=det.points, detection=det, tips=tips)
+            labels=labels, points=det.points, detection=det, tips=tips,
+            targets={f: (res.targets or {}).get(f) if f in kept else None for f in FINGERS})
 
     def _forearm_rz(self, det: Detection) -> float | None:
         """rz that points the fingers away from the detected forearm (None without one)."""

@@ -283,6 +283,7 @@ class PoseResult:
     normal: np.ndarray | None            # v_n (camera frame), None when the palm was too small
     direction_uv: np.ndarray | None      # v_t^- in the image
     fitted: dict                         # finger -> "tip" | "points" | "predicted"
+    targets: dict | None = None          # finger -> the 3D target its tip was fitted to, or None
 
 
 class PoseEstimator:
@@ -532,7 +533,8 @@ class PoseEstimator:
                     free[i] += cfg.curl_rate * (flexed[i] - free[i])
             angles = ch.angles_of(free, angles)
         pose.angles = angles
-        return PoseResult(pose=pose, normal=n, direction_uv=d, fitted=fitted)
+        targets = {f: (tips.get(f) if fitted[f] == "tip" else None) for f in FINGERS}
+        return PoseResult(pose=pose, normal=n, direction_uv=d, fitted=fitted, targets=targets)
 
     def _rz_from_forearm(self, det, normal: np.ndarray, rz: float, iterations: int = 3) -> float:
         lim = self.limits_deg

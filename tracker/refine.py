@@ -1,0 +1,433 @@
+"""Whole-pose refinement against the depth (beyond the paper).
+
+The paper's stages (sections 5 to 8) give a pose from fingertips, labels and the palm plane;
+nothing in them asks whether the posed model explains the frame. This stage closes that loop
+as model-based trackers of real hands do (articulated ICP with a silhouette term: Tagliasacchi
+et al. 2015, Taylor et al. 2016): all degrees of freedom at once (6 global, the 15 free finger
+angles, the 2 wrist angles) minimize, by Levenberg-Marquardt under the joint limits,
+
+    E = w_d  sum_i rho(n_i . (p_i - q_i))^2        data to model: the hand's points p_i to
+                                                    their nearest skin point q_i (normal n_i)
+      + w_s  sum_j |pi(x_j) - s_j|^2 (d_j / f)^2    model to data: skin samples x_j whose pixel
+                                                    lies off the hand go to the nearest hand
+                                                    pixel s_j
+      + w_z  sum_j max(0, d_obs - m - d_j)^2        free space: no skin in front of the seen
+                                                    surface by more than m
+      + w_t  sum_f |tip_f - t_f|^2                  the detected fingertips t_f (section 7)
+      + |W (theta - theta_ref)|^2                   the temporal prior
+
+with correspondences found again at each iteration (ICP). The Jacobians are analytic: every
+skin point moves rigidly with its bone, and each parameter turns the bones below its joint
+about the joint's axis, so d x / d theta = w x x + v for a twist (w, v) per bone and parameter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .camera import Intrinsics, project
+from .config import RefineConfig
+from .fit import HandPoints, SkinDistance
+from .model import (ANGLE_INDEX, FINGERS, FOREARM_BONE, LABELS, N_BONES, WRIST_ANGLES,
+                    HandModel, Kinematics, Pose, euler_to_matrix, matrix_to_euler)
+from .pose import FingerChains
+
+#: parameter layout: translation (3), rotation increment (3), free finger angles (5 x 3:
+#: flex0, abd0, flex1), wrist (flex, dev)
+N_PARAMS = 6 + 15 + 2
+_FINGER_PARAMS = slice(6, 21)
+_WRIST_PARAMS = slice(21, 23)
+
+
+def _rodrigues(w: np.ndarray) -> np.ndarray:
+    return cv2.Rodrigues(np.asarray(w, np.float64).reshape(3, 1))[0]
+
+
+@dataclass
+class FrameData:
+    """What the refinement needs of one frame, computed once for every start tried on it."""
+
+    points: np.ndarray          # (N, 3) the hand's points (subsampled)
+    mask: np.ndarray            # (H, W) bool, the hand's pixels
+    depth_mm: np.ndarray        # (H, W) float32, the hand's readings (0 elsewhere)
+    nearest_uv: np.ndarray      # (H, W, 2) int, the nearest hand pixel (u, v) of each pixel
+    K: Intrinsics
+
+    @classmethod
+    def build(cls, hand: HandPoints, K: Intrinsics, max_points: int, slack_px: int = 0,
+              seed: int = 0) -> "FrameData":
+        """From the hand's points (``max_points`` of them drawn, seeded); the silhouette is the
+        hand's pixels dilated by ``slack_px``."""
+        pts = hand.points
+        if len(pts) > max_points:
+            pts = pts[np.random.default_rng(seed).choice(len(pts), max_points, replace=False)]
+        # the nearest hand pixel of every pixel: the distance transform's label of the nearest
+        # zero (hand) pixel, and a table of the labelled pixels' coordinates
+        mask = hand.mask
+        if slack_px > 0:    # sensors lose the silhouette's edge pixels: the skin may lie there
+            mask = cv2.dilate(mask.astype(np.uint8), np.ones((2 * slack_px + 1,) * 2, np.uint8)) > 0
+        _, lab = cv2.distanceTransformWithLabels((~mask).astype(np.uint8), cv2.DIST_L2, 3,
+                                                 labelType=cv2.DIST_LABEL_PIXEL)
+        v, u = np.nonzero(mask)
+        table = np.zeros((lab.max() + 1, 2), np.int32)
+        table[lab[v, u]] = np.stack([u, v], 1)
+        return cls(points=pts, mask=mask, depth_mm=hand.depth_mm, nearest_uv=table[lab], K=K)
+
+
+@dataclass
+class RefineResult:
+    pose: Pose
+    energy: float               # the final E (m^2, weighted)
+    data_mm: float              # mean data-to-model distance, each capped at RefineConfig.data_cap_m
+    off_share: float            # share of the skin samples off the hand or in front of it
+    iterations: int
+
+
+class PoseRefiner:
+    """Levenberg-Marquardt refinement of a whole pose against one frame (module doc).
+
+    Parameters
+    ----------
+    model : HandModel
+    config : RefineConfig
+    skin : SkinDistance, optional
+        The distances to the model's skin (shared with the fit measure; built if not given).
+    """
+
+    def __init__(self, model: HandModel, config: RefineConfig = RefineConfig(),
+                 skin: SkinDistance | None = None):
+        self.model = model
+        self.cfg = config
+        self.chains = FingerChains(model)
+        self.skin = skin or SkinDistance(model)
+        self._sign = -1.0 if model.mirrored else 1.0
+        self._M = np.diag([-1.0, 1.0, 1.0]) if model.mirrored else np.eye(3)
+        self._wrist_idx = np.array([ANGLE_INDEX[n] for n in WRIST_ANGLES])
+        t = model.table
+        self._wrist_lo = np.radians(t.lower_deg[self._wrist_idx])
+        self._wrist_hi = np.radians(t.upper_deg[self._wrist_idx])
+        self._samples = self._skin_samples(config.silhouette_samples)
+        self._joint_table()
+        m = config.max_step
+        self._max_step = np.concatenate([np.full(3, m[0]), np.full(3, m[1]), np.full(15, m[2]),
+                                         np.full(2, m[3])])
+
+    # ---- model samples for the silhouette and free-space terms
+    def _skin_samples(self, per_cm2: float) -> tuple[np.ndarray, np.ndarray]:
+        """Points on the palm, finger and (near the wrist) forearm skin, in their bones'
+        frames, and their bones: about ``per_cm2`` points per cm^2, at least 6 a piece."""
+        import trimesh
+
+        P, B = [], []
+        wrist_y = self.model.wrist[1]
+        for pc in self.model.pieces:
+            n = max(6, int(round(pc.mesh.area * 1e4 * per_cm2)))
+            x, _ = trimesh.sample.sample_surface_even(pc.mesh, n, seed=0) if n < 2000 else \
+                trimesh.sample.sample_surface(pc.mesh, n, seed=0)
+            x = np.asarray(x)
+            if pc.label == LABELS["forearm"]:
+                # only the wrist end: the data keep only a hand's reach of the forearm
+                x = x[x[:, 1] > wrist_y - self.cfg.forearm_reach_m]
+            P.append(x)
+            B.append(np.full(len(x), pc.bone))
+        return np.vstack(P), np.concatenate(B)
+
+    # ---- kinematics and twists
+    def twists(self, pose: Pose, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
+        """(W, V), each (N_BONES, N_PARAMS, 3): a point x on bone b moves by
+        d x / d theta_j = W[b, j] x x + V[b, j] (camera frame)."""
+        W = np.zeros((N_BONES, N_PARAMS, 3))
+        V = np.zeros((N_BONES, N_PARAMS, 3))
+        eye = np.eye(3)
+        V[:, 0:3] = eye                                               # translation
+        W[:, 3:6] = eye                                               # turn about the palm centre
+        V[:, 3:6] = -np.cross(eye, pose.palm_center)
+        ch, s, J, B = self.chains, self._sign, kin.joints, kin.bones
+        RGM = euler_to_matrix(*pose.rotation) @ self._M
+        # one row per (joint axis, parameter): axis, pivot, coupling factor; the bones it
+        # turns are the joint's own and those below it (self._joint_bones)
+        b0 = 1 + 3 * np.arange(5)
+        jt = J[1:].reshape(5, 4, 3)[:, :3]                            # the chains' 3 joints
+        f = pose.angles[self._wrist_idx[0]]
+        # flexion turns about the bone's x; abduction about minus its parent frame's z (the
+        # base frame's for the first joint); a mirrored hand turns the other way about the
+        # mirrored axis; the forearm by Rx(-flex) Rz(dev) about the wrist joint
+        axes = np.concatenate([
+            B[b0, :3, 0], -s * (RGM @ ch.base_R[:, :, 2].T).T, -s * B[b0, :3, 2],
+            B[b0 + 1, :3, 0], B[b0 + 2, :3, 0],
+            s * (RGM @ np.array([[-1.0, 0.0, 0.0], [0.0, np.sin(f), np.cos(f)]]).T).T])
+        pivots = np.concatenate([jt[:, 0], jt[:, 0], jt[:, 1], jt[:, 1], jt[:, 2], J[[0, 0]]])
+        coef = self._joint_coef[:, None]
+        wa = coef * axes
+        va = -coef * np.cross(axes, pivots)
+        bones, params = self._joint_bones, self._joint_params
+        np.add.at(W, (bones, params), wa[self._joint_rows])
+        np.add.at(V, (bones, params), va[self._joint_rows])
+        return W, V
+
+    def _joint_table(self) -> None:
+        """The fixed structure of :meth:`twists`: for each of its 27 axis rows (5 flex0, 5 abd0,
+        5 coupled MCP abductions, 5 flex1, 5 coupled DIP flexions, 2 wrist) its coupling
+        factor, and the (bone, parameter) pairs it moves."""
+        ch = self.chains
+        coef = np.concatenate([np.ones(10), ch.c_abd1, np.ones(5), ch.c_flex2, np.ones(2)])
+        rows, bones, params = [], [], []
+        for i in range(5):
+            b0, j0 = 1 + 3 * i, 6 + 3 * i
+            for row, first, j in ((i, 0, j0), (5 + i, 0, j0 + 1), (10 + i, 1, j0 + 1),
+                                  (15 + i, 1, j0 + 2), (20 + i, 2, j0 + 2)):
+                for b in range(b0 + first, b0 + 3):
+                    rows.append(row)
+                    bones.append(b)
+                    params.append(j)
+        for k in range(2):
+            rows.append(25 + k)
+            bones.append(FOREARM_BONE)
+            params.append(21 + k)
+        self._joint_coef = coef
+        self._joint_rows, self._joint_bones, self._joint_params = map(np.array, (rows, bones, params))
+
+    @staticmethod
+    def _rows(W, V, bones, x, a):
+        """Jacobian rows (N, N_PARAMS) of a . x for points ``x`` (N, 3) on ``bones`` (N,) and
+        fixed directions ``a`` (N, 3): a . (w x x + v) = w . (x x a) + v . a."""
+        return np.einsum("nk,njk->nj", np.cross(x, a), W[bones]) + np.einsum("nk,njk->nj", a, V[bones])
+
+    # ---- parameters
+    def _step(self, pose: Pose, delta: np.ndarray) -> Pose:
+        """The pose moved by ``delta`` (N_PARAMS,), kept inside the limits."""
+        out = pose.copy()
+        out.palm_center = pose.palm_center + delta[:3]
+        R = _rodrigues(delta[3:6]) @ euler_to_matrix(*pose.rotation)
+        out.rotation = matrix_to_euler(R)
+        ch = self.chains
+        free = np.clip(ch.free_of(pose.angles) + delta[_FINGER_PARAMS].reshape(5, 3), ch.lo, ch.hi)
+        out.angles = ch.angles_of(free, pose.angles)
+        out.angles[self._wrist_idx] = np.clip(pose.angles[self._wrist_idx] + delta[_WRIST_PARAMS],
+                                              self._wrist_lo, self._wrist_hi)
+        return out
+
+    def _prior(self, pose: Pose, ref: Pose) -> np.ndarray:
+        """theta - theta_ref in the parameter layout (rotation as a camera-frame vector)."""
+        d = np.zeros(N_PARAMS)
+        d[:3] = pose.palm_center - ref.palm_center
+        dR = euler_to_matrix(*pose.rotation) @ euler_to_matrix(*ref.rotation).T
+        d[3:6] = cv2.Rodrigues(dR)[0].ravel()
+        ch = self.chains
+        d[_FINGER_PARAMS] = (ch.free_of(pose.angles) - ch.free_of(ref.angles)).ravel()
+        d[_WRIST_PARAMS] = pose.angles[self._wrist_idx] - ref.angles[self._wrist_idx]
+        return d
+
+    def _prior_weights(self) -> np.ndarray:
+        c = self.cfg
+        return np.concatenate([np.full(3, c.prior_translation), np.full(3, c.prior_rotation),
+                               np.full(15, c.prior_finger), np.full(2, c.prior_wrist)])
+
+    # ---- the energy's terms, linearized
+    def _linearize(self, pose: Pose, frame: FrameData, tips: dict | None):
+        """Residuals r and Jacobian J (r + J delta ~ r(theta + delta)), weights folded in,
+        and the energy's parts for the result."""
+        cfg, K = self.cfg, frame.K
+        kin = self.model.forward(pose)
+        W, V = self.twists(pose, kin)
+        rows, res = [], []
+        # data to model: each point to its nearest piece of skin, point to plane
+        p = frame.points
+        sd, t = self.skin.finger_distance(p, kin)
+        k = np.argmin(np.abs(sd), 1)
+        n_idx = np.arange(len(p))
+        d_f = sd[n_idx, k]
+        rd, rn = self.skin.rigid_distance(p, kin)
+        r_best = np.argmin(np.abs(rd), 0)
+        d_r = rd[r_best, n_idx]
+        use_rigid = np.abs(d_r) < np.abs(d_f)
+        a, ab = self.skin.segments(kin)
+        c_axis = a[k] + t[n_idx, k, None] * ab[k]
+        nrm = p - c_axis
+        nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-9)
+        bone = 1 + k
+        resid = np.where(use_rigid, d_r, d_f)
+        nrm[use_rigid] = rn[r_best[use_rigid], n_idx[use_rigid]]
+        bone[use_rigid] = np.array([pc.bone for pc in self.skin.rigid])[r_best[use_rigid]]
+        q = p - resid[:, None] * nrm                                  # the nearest skin point
+        # robust weights (Cauchy): points no piece explains (sensor noise, another object)
+        # lose their pull
+        sigma = cfg.data_sigma_m
+        w_rob = 1.0 / (1.0 + (resid / sigma) ** 2)
+        w = np.sqrt(cfg.data_weight / len(p) * w_rob)
+        rows.append(self._rows(W, V, bone, q, -nrm * w[:, None]))
+        res.append(resid * w)
+        # the mean capped distance: unlike the median, fingers the model leaves out count
+        e_data = float(np.mean(np.minimum(np.abs(resid), cfg.data_cap_m)))
+        # model to data: skin samples off the hand's silhouette, and in front of its surface
+        S, Sb = self._samples
+        x = np.einsum("nij,nj->ni", kin.bones[Sb, :3, :3], S) + kin.bones[Sb, :3, 3]
+        uv = project(x, K)
+        ui = np.clip(np.rint(uv[:, 0]).astype(int), 0, K.width - 1)
+        vi = np.clip(np.rint(uv[:, 1]).astype(int), 0, K.height - 1)
+        inside = (uv[:, 0] > -0.5) & (uv[:, 0] < K.width - 0.5) & (uv[:, 1] > -0.5) & \
+                 (uv[:, 1] < K.height - 0.5)
+        off = ~(inside & frame.mask[vi, ui])
+        d = -x[:, 2]
+        n_s = len(x)
+        if off.any():
+            tgt = frame.nearest_uv[vi[off], ui[off]].astype(float)
+            s_uv = (uv[off] - tgt) * d[off, None] / np.array([K.fx, K.fy])   # pixels -> metres
+            xo, bo = x[off], Sb[off]
+            ws = np.sqrt(cfg.silhouette_weight / n_s)
+            # d(u d / fx) = dx + (x / d) dz, d(v d / fy) = -dy - (y / d) dz (d held fixed)
+            one, zero = np.full(len(xo), ws), np.zeros(len(xo))
+            rows.append(self._rows(W, V, bo, xo, np.stack([one, zero, ws * xo[:, 0] / d[off]], 1)))
+            rows.append(self._rows(W, V, bo, xo, np.stack([zero, -one, -ws * xo[:, 1] / d[off]], 1)))
+            res += [s_uv[:, 0] * ws, s_uv[:, 1] * ws]
+        d_obs = frame.depth_mm[vi, ui] * 1e-3
+        front = ~off & (d_obs > 0) & (d_obs > d + cfg.free_space_margin_m)
+        if front.any():
+            gap = d_obs[front] - cfg.free_space_margin_m - d[front]
+            wz = np.sqrt(cfg.free_space_weight / n_s)
+            up = np.zeros((int(front.sum()), 3))
+            up[:, 2] = wz
+            rows.append(self._rows(W, V, Sb[front], x[front], up))    # d(-d)/dtheta = dz/dtheta
+            res.append(gap * wz)
+        off_share = float((off.sum() + front.sum()) / n_s)
+        # the detected fingertips
+        if tips:
+            wt = np.sqrt(cfg.tip_weight)
+            for i, f in enumerate(FINGERS):
+                if tips.get(f) is None:
+                    continue
+                tip = kin.fingertips[i]
+                rows.append(self._rows(W, V, np.full(3, 3 + 3 * i), np.tile(tip, (3, 1)),
+                                       np.eye(3) * wt))
+                res.append((tip - np.asarray(tips[f])) * wt)
+        J = np.vstack(rows)
+        r = np.concatenate(res)
+        return r, J, e_data, off_share
+
+    # ---- each finger on a coarse grid (starts)
+    def finger_search(self, pose: Pose, frame: FrameData) -> Pose:
+        """Each finger tried at the flexions of a coarse grid (RefineConfig.search_grid_deg),
+        the others held, and set to the one that explains the frame best.
+
+        The local refinement cannot fold a finger that a start left straight (a folded
+        finger's data lie in front of the palm, far from the straight model finger), nor
+        unfold one; on a grid the fingers are searched one at a time, all five at once in
+        numpy. A candidate's cost: the mean capped distance of the hand's points to the skin
+        with the finger so, plus the share of the finger's axis points that lie off the hand
+        or in front of its surface.
+        """
+        cfg, K, ch = self.cfg, frame.K, self.chains
+        kin = self.model.forward(pose)
+        p = frame.points
+        cap = cfg.data_cap_m
+        d_rigid = np.abs(self.skin.rigid_distance(p, kin)[0]).min(0)
+        d_fing = np.abs(self.skin.finger_distance(p, kin)[0]).reshape(len(p), 5, 3).min(2)   # (N, 5)
+        # the nearest skin other than each finger
+        others = np.empty((len(p), 5))
+        for i in range(5):
+            others[:, i] = np.minimum(d_rigid, np.delete(d_fing, i, axis=1).min(1))
+        free0 = ch.free_of(pose.angles)
+        grid = self._search_grid(free0)                              # (5, B, 3)
+        B = grid.shape[1]
+        J = ch.joints(grid)                                           # (5, B, 4, 3), right hand
+        RGM = euler_to_matrix(*pose.rotation) @ self._M
+        Jc = J @ RGM.T + pose.palm_center                             # camera frame
+        a, b = Jc[:, :, :3], Jc[:, :, 1:]
+        ab = b - a
+        ln = np.linalg.norm(ab, axis=-1, keepdims=True)
+        seg = self.skin.seg_len.reshape(5, 1, 3, 1)
+        ab = ab / np.maximum(ln, 1e-12) * seg                         # the distal axis ends short
+        r0 = self.skin.r0.reshape(5, 1, 3)
+        r1 = self.skin.r1.reshape(5, 1, 3)
+        ap = p[:, None, None, None, :] - a[None]                      # (N, 5, B, 3, 3)
+        t = np.clip(np.einsum("nfbsk,fbsk->nfbs", ap, ab) / (seg[..., 0] ** 2), 0.0, 1.0)
+        dist = np.linalg.norm(ap - t[..., None] * ab[None], axis=-1) - (r0 + t * (r1 - r0))
+        d_cand = np.abs(dist).min(-1)                                 # (N, 5, B)
+        data = np.minimum(np.minimum(d_cand, others[:, :, None]), cap).mean(0) / cfg.score_scales[0]
+        # the candidate fingers' axis points off the hand, or in front of what is seen there
+        ts = np.linspace(0.25, 1.0, 4)
+        X = (a[:, :, :, None] + ts[:, None] * ab[:, :, :, None]).reshape(5, B, -1, 3)
+        uv = project(X, K)
+        ui = np.rint(uv[..., 0]).astype(int)
+        vi = np.rint(uv[..., 1]).astype(int)
+        inside = (ui >= 0) & (ui < K.width) & (vi >= 0) & (vi < K.height)
+        ui, vi = np.clip(ui, 0, K.width - 1), np.clip(vi, 0, K.height - 1)
+        off = ~(inside & frame.mask[vi, ui])
+        d_obs = frame.depth_mm[vi, ui] * 1e-3
+        front = ~off & (d_obs > 0) & (d_obs > -X[..., 2] + cfg.free_space_margin_m)
+        cost = data + (off | front).mean(-1) / cfg.score_scales[1]
+        best = np.argmin(cost, axis=1)
+        out = pose.copy()
+        out.angles = ch.angles_of(grid[np.arange(5), best], pose.angles)
+        return out
+
+    def _search_grid(self, free0: np.ndarray) -> np.ndarray:
+        """Candidate free angles (5, B, 3) of the five fingers: the current ones, and each
+        finger's grid of flexions (RefineConfig.search_grid_deg; the thumb's of
+        search_thumb_deg with its abduction), inside the limits."""
+        ch, cfg = self.chains, self.cfg
+        fl = np.radians(np.asarray(cfg.search_grid_deg, float))
+        f0, f1 = np.meshgrid(fl, fl, indexing="ij")
+        th = [np.radians(np.asarray(v, float)) for v in cfg.search_thumb_deg]
+        t0, ta, t1 = np.meshgrid(*th, indexing="ij")
+        n = max(f0.size, t0.size) + 1
+        grid = np.repeat(free0[:, None], n, axis=1)
+        grid[1:, 1:1 + f0.size, 0] = f0.ravel()
+        grid[1:, 1:1 + f0.size, 2] = f1.ravel()
+        grid[0, 1:1 + t0.size] = np.stack([t0.ravel(), ta.ravel(), t1.ravel()], 1)
+        return np.clip(grid, ch.lo[:, None], ch.hi[:, None])
+
+    # ---- the solver
+    def score(self, res: RefineResult, tips: dict | None = None) -> float:
+        """How badly a refined pose explains the frame, to choose among starts (lower is
+        better): the mean capped data-to-model distance, the share of skin off the hand, and
+        the model's distance to given fingertips {finger: (3,)}, each against its scale
+        (RefineConfig.score_scales)."""
+        a, b, c = self.cfg.score_scales
+        out = res.data_mm * 1e-3 / a + res.off_share / b
+        if tips:
+            kin = self.model.forward(res.pose)
+            e = [min(np.linalg.norm(kin.fingertips[i] - tips[f]), 3 * c)
+                 for i, f in enumerate(FINGERS) if tips.get(f) is not None]
+            out += float(np.mean(e)) / c if e else 0.0
+        return out
+
+    def refine(self, pose: Pose, frame: FrameData, ref: Pose | None = None,
+               tips: dict | None = None, iterations: int | None = None) -> RefineResult:
+        """Levenberg-Marquardt from ``pose`` toward the minimum of E (module doc).
+
+        ``ref`` is the prior's pose (default: the start), ``tips`` the detected fingertips
+        {finger: (3,) | None} to hold the model's tips to.
+        """
+        cfg = self.cfg
+        ref = pose if ref is None else ref
+        wp = np.sqrt(self._prior_weights())
+        lam = cfg.damping
+        cur = pose
+        r, J, e_data, off = self._linearize(cur, frame, tips)
+        pr = self._prior(cur, ref) * wp
+        energy = float(r @ r + pr @ pr)
+        n_it = iterations if iterations is not None else cfg.iterations
+        for it in range(n_it):
+            A = J.T @ J + np.diag(wp ** 2)
+            g = J.T @ r + wp * pr
+            delta = -np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), g)
+            # a trust region: directions the frame hardly constrains (a finger with few points
+            # on it) must not take a wild first step
+            delta *= min(1.0, 1.0 / np.max(np.abs(delta) / self._max_step))
+            cand = self._step(cur, delta)
+            r2, J2, e2, off2 = self._linearize(cand, frame, tips)
+            pr2 = self._prior(cand, ref) * wp
+            en2 = float(r2 @ r2 + pr2 @ pr2)
+            if en2 < energy:
+                cur, r, J, e_data, off, pr, energy = cand, r2, J2, e2, off2, pr2, en2
+                lam = max(lam * 0.3, 1e-6)
+                if np.abs(delta).max() < cfg.converged:
+                    break
+            else:
+                lam *= 10.0
+        return RefineResult(pose=cur, energy=energy, data_mm=e_data * 1e3,
+                            off_share=off, iterations=it + 1 if n_it else 0)
