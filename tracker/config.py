@@ -301,6 +301,37 @@ class HypothesisConfig:
 
 
 @dataclass(frozen=True)
+class ShapeConfig:
+    """The hand's size and finger lengths, estimated while tracking (tracker.shape)."""
+
+    #: frames summed before each step of the shape; after a step smaller than near, the
+    #: next window is twice as long, up to max_window
+    window: int = 4
+    near: float = 0.02
+    max_window: int = 16
+    #: a step that changes the shape by less than this share freezes it; at most max_steps
+    settle: float = 0.006
+    max_steps: int = 12
+    #: the Gauss-Newton step is taken this many times over (its linearization, correspondences
+    #: held, sees only part of the way), at most max_step (relative change); the bounds of
+    #: the scale and the finger factors
+    step_gain: float = 1.5
+    max_step: float = 0.12
+    scale_range: tuple = (0.6, 1.4)
+    finger_range: tuple = (0.8, 1.2)
+    #: priors on the relative change: the scale's, and the finger factors' toward 1 (in
+    #: the energy's units: a finger seen well outweighs it, one not seen stays near 1)
+    prior_scale: float = 1e-6
+    prior_finger: float = 3e-5
+    #: a frame is summed when its fit is ok and at least this many fingers are straight
+    #: (mean flexion of their joints under straight_deg)
+    straight_fingers: int = 3
+    straight_deg: float = 30.0
+    #: a frozen shape thaws when the fit stays bad this many frames
+    thaw_after: int = 45
+
+
+@dataclass(frozen=True)
 class TrackerConfig:
     detect: DetectConfig = field(default_factory=DetectConfig)
     parse: ParseConfig = field(default_factory=ParseConfig)
@@ -309,6 +340,7 @@ class TrackerConfig:
     fit: FitConfig = field(default_factory=FitConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
     hypotheses: HypothesisConfig = field(default_factory=HypothesisConfig)
+    shape: ShapeConfig = field(default_factory=ShapeConfig)
     #: refine the paper stages' pose against the depth (tracker.refine; False: the paper's
     #: stages alone, as before)
     refine_pose: bool = True

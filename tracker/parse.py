@@ -173,6 +173,12 @@ class HandParser:
     def close(self) -> None:
         self.renderer.close()
 
+    def set_model(self, model: HandModel) -> None:
+        """Parse against another hand (size or side) from now on."""
+        if model is not self.model:
+            self.model = model
+            self.renderer.set_model(model)
+
     # ---- shared part
     def prepare(self, det: Detection, ref_pose: Pose) -> ParseContext:
         """ICP, reference rendering and palm criteria for one frame (the feature lines follow

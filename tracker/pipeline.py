@@ -26,8 +26,9 @@ from .open_hand import open_hand_fingertips, open_hand_pose
 from .parse import HandParser
 from .pose import PoseEstimator
 from .refine import FrameData, PoseRefiner
+from .shape import ShapeEstimator
 
-STAGES = ("detect", "parse", "fingertips", "pose", "refine", "fit")
+STAGES = ("detect", "parse", "fingertips", "pose", "refine", "fit", "shape")
 
 
 @dataclass
@@ -87,11 +88,16 @@ class Tracker:
         showed helps (see :mod:`tracker.parse` and :mod:`tracker.pose`).
     fps : float
         Frame rate, for the time stamps when :meth:`update` is given none.
+    calibrate : bool
+        Estimate the hand's shape while tracking, starting from ``shape`` (tracker.shape);
+        False keeps ``shape`` as given.
+    fix_scale : bool
+        When calibrating, keep the scale of ``shape`` and fit only the finger lengths.
     """
 
     def __init__(self, intrinsics: Intrinsics, hand: str = "right", config: TrackerConfig = TrackerConfig(),
                  shape: HandShape | None = None, parse_mode: str = "ours", pose_mode: str = "ours",
-                 fps: float = 30.0):
+                 fps: float = 30.0, calibrate: bool = True, fix_scale: bool = False):
         if hand not in ("right", "left"):
             raise ValueError(f"hand must be 'right' or 'left', got {hand!r}")
         shape = shape or HandShape()
@@ -106,10 +112,8 @@ class Tracker:
         self.model = HandModel(HandShape(scale=shape.scale, finger_scale=shape.finger_scale, hand=hand))
         self.detector = HandDetector(intrinsics, config.detect)
         self.parser = HandParser(intrinsics, self.model, config.parse)
-        self.fingertip_detector = FingertipDetector(config.fingertips, scale=shape.scale, model=self.model)
-        self.estimator = PoseEstimator(intrinsics, self.model, config.pose)
-        self.fit_measure = FitMeasure(self.model, config.fit)
-        self.refiner = PoseRefiner(self.model, config.refine, skin=self.fit_measure.skin)
+        self._use_model(self.model)
+        self.shape_estimator = ShapeEstimator(config.shape, fix_scale=fix_scale, frozen=not calibrate)
         self.parse_mode, self.pose_mode, self.fps = parse_mode, pose_mode, fps
         self.frame = 0
         self._pose: Pose | None = None
@@ -121,6 +125,25 @@ class Tracker:
     @property
     def hand(self) -> str:
         return self.model.shape.hand
+
+    def _use_model(self, model: HandModel) -> None:
+        """Give the stages that depend on the hand's shape this model."""
+        cfg = self.config
+        self.model = model
+        self.parser.set_model(model)
+        self.fingertip_detector = FingertipDetector(cfg.fingertips, scale=model.shape.scale, model=model)
+        self.estimator = PoseEstimator(self.K, model, cfg.pose)
+        self.fit_measure = FitMeasure(model, cfg.fit)
+        self.refiner = PoseRefiner(model, cfg.refine, skin=self.fit_measure.skin)
+
+    def set_shape(self, shape: HandShape) -> None:
+        """Track a hand of this size and finger lengths from now on (its side is kept)."""
+        self._use_model(HandModel(HandShape(scale=shape.scale, finger_scale=shape.finger_scale,
+                                            hand=self.hand)))
+
+    def recalibrate(self) -> None:
+        """Estimate the hand's shape anew from the coming frames (another user's hand)."""
+        self.shape_estimator.reset()
 
     def reset(self) -> None:
         """Forget the hand: the next frame with a hand starts the tracker again."""
@@ -219,16 +242,20 @@ class Tracker:
                                    slack_px=cfg.refine.silhouette_slack_px, seed=self.frame)
             pose, tips = state.pose, state.targets
             if start:
-                # candidates refined briefly on the depth alone, the best kept (the tips, when
-                # an open hand's were named, count in the choice); then that one refined on
-                best = None
+                # candidates refined briefly, the best kept, each finger then searched on a
+                # grid and the whole refined on. The tips of an open hand named by their order
+                # (tracker.open_hand) hold the model's tips throughout and their fingers are not
+                # searched; other tips, named by labels that rest on a guess, are not used
                 named = tips if named else None
+                best = None
                 for name, cand in start_poses(pose, self.model, cfg.hypotheses, self._others(det)):
-                    r = self.refiner.refine(cand, data, iterations=cfg.hypotheses.brief_iterations)
+                    r = self.refiner.refine(cand, data, tips=named,
+                                            iterations=cfg.hypotheses.brief_iterations)
                     score = self.refiner.score(r, named)
                     if best is None or score < best[0]:
                         best = (score, r, name)
-                pose = self.refiner.finger_search(best[1].pose, data)
+                held = [f for f in FINGERS if named and named.get(f) is not None]
+                pose = self.refiner.finger_search(best[1].pose, data, held=held)
                 state.pose = self.refiner.refine(pose, data, tips=named,
                                                  iterations=cfg.refine.start_iterations).pose
             else:
@@ -241,9 +268,30 @@ class Tracker:
         state.fit = self.fit_measure.measure(state.pose, hand, self.K, max_points=cfg.fit_points) \
             if hand.found else Fit.none()
         self._bad = 0 if state.fit.ok else self._bad + 1
+        t2 = time.perf_counter()
         state.shape = self.model.shape
+        if cfg.refine_pose and hand.found:
+            self._calibrate(state, data, start)
         timing["refine"] = (t1 - t0) * 1e3
-        timing["fit"] = (time.perf_counter() - t1) * 1e3
+        timing["fit"] = (t2 - t1) * 1e3
+        timing["shape"] = (time.perf_counter() - t2) * 1e3
+
+    def _calibrate(self, state: HandState, data: FrameData, start: bool) -> None:
+        """Sum this frame into the shape's estimate when it shows the open hand well; step
+        the shape when enough frames are summed (tracker.shape)."""
+        est, cfg = self.shape_estimator, self.config.shape
+        if est.frozen:
+            if self._bad >= cfg.thaw_after:
+                est.reset()
+            return
+        if not state.fit.ok:
+            return
+        flex = np.degrees(self.refiner.chains.free_of(state.pose.angles)[:, [0, 2]]).mean(1)
+        if (flex < cfg.straight_deg).sum() < cfg.straight_fingers:
+            return
+        est.add(*self.refiner.shape_system(state.pose, data))
+        if est.due:
+            self.set_shape(est.step(self.model.shape))
 
     def _track(self, det: Detection, ref: Pose, timing: dict, depth_mm: np.ndarray,
                named: dict | None = None) -> HandState:

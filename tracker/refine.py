@@ -111,6 +111,7 @@ class PoseRefiner:
         self._wrist_hi = np.radians(t.upper_deg[self._wrist_idx])
         self._samples = self._skin_samples(config.silhouette_samples)
         self._joint_table()
+        self._rigid_bones = np.array([pc.bone for pc in self.skin.rigid])
         m = config.max_step
         self._max_step = np.concatenate([np.full(3, m[0]), np.full(3, m[1]), np.full(15, m[2]),
                                          np.full(2, m[3])])
@@ -227,13 +228,12 @@ class PoseRefiner:
                                np.full(15, c.prior_finger), np.full(2, c.prior_wrist)])
 
     # ---- the energy's terms, linearized
-    def _linearize(self, pose: Pose, frame: FrameData, tips: dict | None):
-        """Residuals r and Jacobian J (r + J delta ~ r(theta + delta)), weights folded in,
-        and the energy's parts for the result."""
+    def _blocks(self, pose: Pose, kin: Kinematics, frame: FrameData, tips: dict | None):
+        """The energy's residuals as blocks (bones, points x, directions a, residuals): each
+        residual changes as a . dx of its skin point x on its bone (weights folded into a and
+        the residual); and the mean capped data distance and the share of skin off the hand."""
         cfg, K = self.cfg, frame.K
-        kin = self.model.forward(pose)
-        W, V = self.twists(pose, kin)
-        rows, res = [], []
+        blocks = []
         # data to model: each point to its nearest piece of skin, point to plane
         p = frame.points
         sd, t = self.skin.finger_distance(p, kin)
@@ -251,15 +251,13 @@ class PoseRefiner:
         bone = 1 + k
         resid = np.where(use_rigid, d_r, d_f)
         nrm[use_rigid] = rn[r_best[use_rigid], n_idx[use_rigid]]
-        bone[use_rigid] = np.array([pc.bone for pc in self.skin.rigid])[r_best[use_rigid]]
+        bone[use_rigid] = self._rigid_bones[r_best[use_rigid]]
         q = p - resid[:, None] * nrm                                  # the nearest skin point
         # robust weights (Cauchy): points no piece explains (sensor noise, another object)
         # lose their pull
-        sigma = cfg.data_sigma_m
-        w_rob = 1.0 / (1.0 + (resid / sigma) ** 2)
+        w_rob = 1.0 / (1.0 + (resid / cfg.data_sigma_m) ** 2)
         w = np.sqrt(cfg.data_weight / len(p) * w_rob)
-        rows.append(self._rows(W, V, bone, q, -nrm * w[:, None]))
-        res.append(resid * w)
+        blocks.append((bone, q, -nrm * w[:, None], resid * w))
         # the mean capped distance: unlike the median, fingers the model leaves out count
         e_data = float(np.mean(np.minimum(np.abs(resid), cfg.data_cap_m)))
         # model to data: skin samples off the hand's silhouette, and in front of its surface
@@ -280,37 +278,77 @@ class PoseRefiner:
             ws = np.sqrt(cfg.silhouette_weight / n_s)
             # d(u d / fx) = dx + (x / d) dz, d(v d / fy) = -dy - (y / d) dz (d held fixed)
             one, zero = np.full(len(xo), ws), np.zeros(len(xo))
-            rows.append(self._rows(W, V, bo, xo, np.stack([one, zero, ws * xo[:, 0] / d[off]], 1)))
-            rows.append(self._rows(W, V, bo, xo, np.stack([zero, -one, -ws * xo[:, 1] / d[off]], 1)))
-            res += [s_uv[:, 0] * ws, s_uv[:, 1] * ws]
+            blocks.append((bo, xo, np.stack([one, zero, ws * xo[:, 0] / d[off]], 1), s_uv[:, 0] * ws))
+            blocks.append((bo, xo, np.stack([zero, -one, -ws * xo[:, 1] / d[off]], 1), s_uv[:, 1] * ws))
         d_obs = frame.depth_mm[vi, ui] * 1e-3
         front = ~off & (d_obs > 0) & (d_obs > d + cfg.free_space_margin_m)
         if front.any():
             gap = d_obs[front] - cfg.free_space_margin_m - d[front]
             wz = np.sqrt(cfg.free_space_weight / n_s)
             up = np.zeros((int(front.sum()), 3))
-            up[:, 2] = wz
-            rows.append(self._rows(W, V, Sb[front], x[front], up))    # d(-d)/dtheta = dz/dtheta
-            res.append(gap * wz)
+            up[:, 2] = wz                                             # d(-d) = dz
+            blocks.append((Sb[front], x[front], up, gap * wz))
         off_share = float((off.sum() + front.sum()) / n_s)
         # the detected fingertips
         if tips:
             wt = np.sqrt(cfg.tip_weight)
             for i, f in enumerate(FINGERS):
-                if tips.get(f) is None:
-                    continue
-                tip = kin.fingertips[i]
-                rows.append(self._rows(W, V, np.full(3, 3 + 3 * i), np.tile(tip, (3, 1)),
-                                       np.eye(3) * wt))
-                res.append((tip - np.asarray(tips[f])) * wt)
-        J = np.vstack(rows)
-        r = np.concatenate(res)
+                if tips.get(f) is not None:
+                    tip = kin.fingertips[i]
+                    blocks.append((np.full(3, 3 + 3 * i), np.tile(tip, (3, 1)), np.eye(3) * wt,
+                                   (tip - np.asarray(tips[f])) * wt))
+        return blocks, e_data, off_share
+
+    def _linearize(self, pose: Pose, frame: FrameData, tips: dict | None):
+        """Residuals r and Jacobian J (r + J delta ~ r(theta + delta)), weights folded in,
+        and the energy's parts for the result."""
+        kin = self.model.forward(pose)
+        W, V = self.twists(pose, kin)
+        blocks, e_data, off_share = self._blocks(pose, kin, frame, tips)
+        J = np.vstack([self._rows(W, V, b, x, a) for b, x, a, _ in blocks])
+        r = np.concatenate([res for *_, res in blocks])
         return r, J, e_data, off_share
 
+    # ---- the hand's shape (tracker.shape)
+    def _shape_rows(self, pose: Pose, kin: Kinematics, bones, x, a) -> np.ndarray:
+        """Jacobian rows (N, 6) of a . x with respect to relative changes (d s / s, d k / k)
+        of the hand's scale and of the five finger length factors (HandShape): the hand grows
+        about the palm centre, s d x / d s = x - c; a finger grows along its chain,
+        k d x / d k = x' - base with x' the point's foot on its phalanx axis."""
+        out = np.zeros((len(x), 6))
+        out[:, 0] = np.einsum("nk,nk->n", a, x - pose.palm_center)
+        fing = (bones >= 1) & (bones < FOREARM_BONE)
+        if fing.any():
+            b = bones[fing]
+            i = (b - 1) // 3
+            B = kin.bones[b]
+            axis, org = B[:, :3, 1], B[:, :3, 3]
+            foot = org + np.einsum("nk,nk->n", x[fing] - org, axis)[:, None] * axis
+            base = kin.joints[1 + 4 * i]
+            out[np.flatnonzero(fing), 1 + i] = np.einsum("nk,nk->n", a[fing], foot - base)
+        return out
+
+    def shape_system(self, pose: Pose, frame: FrameData) -> tuple[np.ndarray, np.ndarray]:
+        """The frame's normal equations (H (6, 6), g (6,)) for a relative change of the hand's
+        shape (scale and finger factors), the pose marginalized out (its prior kept): the
+        change that would best explain this frame is -H^-1 g (tracker.shape sums them)."""
+        kin = self.model.forward(pose)
+        W, V = self.twists(pose, kin)
+        blocks, _, _ = self._blocks(pose, kin, frame, None)
+        Jp = np.vstack([self._rows(W, V, b, x, a) for b, x, a, _ in blocks])
+        Js = np.vstack([self._shape_rows(pose, kin, b, x, a) for b, x, a, _ in blocks])
+        r = np.concatenate([res for *_, res in blocks])
+        App = Jp.T @ Jp + np.diag(self._prior_weights())
+        X = np.linalg.solve(App, np.hstack([Jp.T @ Js, (Jp.T @ r)[:, None]]))
+        H = Js.T @ Js - (Js.T @ Jp) @ X[:, :6]
+        g = Js.T @ r - (Js.T @ Jp) @ X[:, 6]
+        return H, g
+
     # ---- each finger on a coarse grid (starts)
-    def finger_search(self, pose: Pose, frame: FrameData) -> Pose:
+    def finger_search(self, pose: Pose, frame: FrameData, held: list[str] | tuple = ()) -> Pose:
         """Each finger tried at the flexions of a coarse grid (RefineConfig.search_grid_deg),
-        the others held, and set to the one that explains the frame best.
+        the others held, and set to the one that explains the frame best; the fingers named in
+        ``held`` are left as they are.
 
         The local refinement cannot fold a finger that a start left straight (a folded
         finger's data lie in front of the palm, far from the straight model finger), nor
@@ -360,6 +398,7 @@ class PoseRefiner:
         front = ~off & (d_obs > 0) & (d_obs > -X[..., 2] + cfg.free_space_margin_m)
         cost = data + (off | front).mean(-1) / cfg.score_scales[1]
         best = np.argmin(cost, axis=1)
+        best[[FINGERS.index(f) for f in held]] = 0                   # grid[:, 0]: as they are
         out = pose.copy()
         out.angles = ch.angles_of(grid[np.arange(5), best], pose.angles)
         return out

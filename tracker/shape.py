@@ -1,0 +1,92 @@
+"""The hand's size and finger lengths, estimated while tracking (beyond the paper).
+
+The model is one adult hand; a hand 8 % smaller already triples the paper's error. Following
+the online personalization of Tkach et al. (2017), the shape is fitted to the same energy as
+the pose (:mod:`tracker.refine`): on each frame that shows the open hand well, the normal
+equations of a shape change, with that frame's pose marginalized out
+(:meth:`~tracker.refine.PoseRefiner.shape_system`), are summed; after ``window`` such frames
+the summed system gives the shape step, the model is rebuilt with it and the sums start
+again. Near the answer the windows grow (to ``max_window``), so the sensor's noise averages
+out; once a step over the longest window moves the shape by less than ``settle``, the shape
+is frozen. It thaws when the fit stays bad (another user's hand).
+
+Unknowns: the overall scale s and the five finger length factors k_f of
+:class:`~tracker.model.HandShape`; a finger whose tip is not in view hardly constrains its
+factor, which a prior then holds near 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import ShapeConfig
+from .model import FINGERS, HandShape
+
+
+@dataclass
+class ShapeEstimator:
+    """Sums of the shape's normal equations over frames, and the resulting shape.
+
+    Parameters
+    ----------
+    config : ShapeConfig
+    fix_scale : bool
+        Keep the scale as given (``track --hand-scale``); only the finger factors are fitted.
+    """
+
+    config: ShapeConfig = field(default_factory=ShapeConfig)
+    fix_scale: bool = False
+    frozen: bool = False
+    frames: int = 0              # frames summed since the last step
+    steps: int = 0               # steps taken since the estimator (re)started
+    window: int = 0              # frames the next step waits for (0: config.window)
+    H: np.ndarray = field(default_factory=lambda: np.zeros((6, 6)))
+    g: np.ndarray = field(default_factory=lambda: np.zeros(6))
+
+    def reset(self) -> None:
+        """Estimate anew (a bad fit that stays: perhaps someone else's hand)."""
+        self.frozen, self.frames, self.steps, self.window = False, 0, 0, 0
+        self.H, self.g = np.zeros((6, 6)), np.zeros(6)
+
+    def add(self, H: np.ndarray, g: np.ndarray) -> None:
+        """One frame's normal equations (PoseRefiner.shape_system)."""
+        self.H += H
+        self.g += g
+        self.frames += 1
+
+    @property
+    def due(self) -> bool:
+        """Enough frames are summed for a step."""
+        return not self.frozen and self.frames >= (self.window or self.config.window)
+
+    def step(self, shape: HandShape) -> HandShape:
+        """The shape moved by the summed system's step (bounded, under a prior toward the
+        model's proportions); starts new sums, and freezes once the step is small."""
+        cfg = self.config
+        k = np.array([dict(shape.finger_scale).get(f, 1.0) for f in FINGERS])
+        cur = np.concatenate([[shape.scale], k])
+        # prior: the finger factors toward 1 (their relative change), the scale free
+        P = np.diag(np.concatenate([[cfg.prior_scale], np.full(5, cfg.prior_finger)]))
+        H = self.H / max(self.frames, 1) + P
+        g = self.g / max(self.frames, 1) + P @ np.concatenate([[0.0], k - 1.0])
+        if self.fix_scale:
+            H[0, :], H[:, 0], H[0, 0], g[0] = 0.0, 0.0, 1.0, 0.0
+        window = self.window or cfg.window
+        # far from the answer the step is taken with a gain; near it (a small step), with
+        # none, and over ever longer windows, so that the sensor's noise averages out
+        gain = cfg.step_gain if window == cfg.window else 1.0
+        rel = -gain * np.linalg.solve(H, g)          # relative change of s and each k
+        rel = np.clip(rel, -cfg.max_step, cfg.max_step)
+        new = cur * (1.0 + rel)
+        new[0] = np.clip(new[0], *cfg.scale_range)
+        new[1:] = np.clip(new[1:], *cfg.finger_range)
+        self.steps += 1
+        self.frames, self.H, self.g = 0, np.zeros((6, 6)), np.zeros(6)
+        change = np.max(np.abs(new / cur - 1.0))
+        self.window = min(2 * window, cfg.max_window) if change < cfg.near else cfg.window
+        if (window >= cfg.max_window and change < cfg.settle) or self.steps >= cfg.max_steps:
+            self.frozen = True
+        return HandShape(scale=float(new[0]), hand=shape.hand,
+                         finger_scale=tuple((f, float(v)) for f, v in zip(FINGERS, new[1:])))
