@@ -114,19 +114,25 @@ def _track(poses, hand="right", blank=()):
 
 
 def test_tracks_the_rotation_sequence():
+    # measured on these 90 noisy frames: mean local error 0.60 deg (all angles, wrist too),
+    # worst global axis 1.35 deg; the bench's 300 frames: 0.63 deg, 100 % within 3 deg
     poses = sequence_poses("rotation")[:90]
     res = _track(poses)
     assert all(s.hand_found for s, _, _ in res)
-    assert np.mean([e for _, e, _ in res]) < 4.0
+    assert np.mean([e for _, e, _ in res]) < 1.0
     g = np.array([np.degrees(np.abs(s.pose.rotation - p.rotation)) for (s, _, _), p in zip(res, poses)])
-    assert np.mean(g.max(1) < 5.0) > 0.8
+    assert np.all(g.max(1) < 3.0)
+    line = res[-1][0].to_json()
+    assert line["fit"]["ok"] and line["fit"]["data_to_model_mm"] < 2.0
+    assert line["hand_shape"]["scale"] == pytest.approx(1.0, abs=0.03)
 
 
 def test_left_hand_sequence():
+    # measured: mean local error 0.62 deg, median model tip error 1.4 mm
     res = _track(sequence_poses("abduction")[:60], hand="left")
     assert all(s.hand_found for s, _, _ in res)
-    assert np.mean([e for _, e, _ in res]) < 6.0
-    assert np.median([t for _, _, t in res]) < 0.02
+    assert np.mean([e for _, e, _ in res]) < 1.2
+    assert np.median([t for _, _, t in res]) < 0.003
 
 
 def test_tracked_fist_reports_no_finger_tip():
@@ -143,19 +149,21 @@ def test_tracked_fist_reports_no_finger_tip():
         s = res[i][0]
         shown = {f for f in FINGERS if s.fingertips[f] is not None}
         assert shown <= {"thumb"}, f"frame {i}: {sorted(shown)}"
-    assert np.mean([res[i][1] for i in first]) < 6.0
+    assert np.mean([res[i][1] for i in first]) < 2.5          # measured 1.26 deg
 
 
 def test_restarts_when_the_hand_comes_back():
-    # the hand leaves the view for 20 frames: nothing is reported meanwhile, and within 5
-    # frames of its return the tracker has started again and fits it
+    # the hand leaves the view for 20 frames: nothing is reported meanwhile, and on its
+    # return the tracker starts again and fits it (measured: model tips 5.8 mm, local 3.1 deg
+    # on the first frame back, then 2.0-2.5 mm and under 1.6 deg)
     poses = sequence_poses("single-finger")[:70]
     blank = set(range(25, 45))
     res = _track(poses, blank=blank)
     assert not any(res[i][0].hand_found for i in blank)
     back = res[45:50]
     assert back[0][0].hand_found and back[0][0].initialized
-    assert min(t for _, _, t in back) < 0.02 and min(e for _, e, _ in back) < 8.0
+    assert back[0][2] < 0.012 and max(t for _, _, t in back[1:]) < 0.005
+    assert max(e for _, e, _ in back[1:]) < 3.0
 
 
 def test_wrong_frame_size_is_a_clear_error():
@@ -223,4 +231,41 @@ def test_track_cli_on_the_sr305_frames(tmp_path):
             assert err < 15, f"frame {t['frame']}: {f} tip {err:.0f} px from the annotation"
             m = project(np.asarray(model_uv)[None], RecordingReader(sr305).intrinsics)[0]
             err = np.hypot(*(m - true[f]))
-            assert err < 25, f"frame {t['frame']}: model's {f} tip {err:.0f} px off"
+            assert err < 15, f"frame {t['frame']}: model's {f} tip {err:.0f} px off"
+        assert set(t["fit"]) == {"data_to_model_mm", "model_to_data", "ok"}
+    # eval without gt.jsonl: the label-free fit and the annotated tips
+    r = subprocess.run([sys.executable, "-m", "tracker", "eval", str(sr305), "--track", str(out),
+                        "--plots", str(tmp_path / "plots")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "the model explains the depth on" in r.stdout and "40 of 40 on the model" in r.stdout
+    assert (tmp_path / "plots" / "fit_frames.png").is_file()
+
+
+@pytest.mark.slow
+def test_sr305_gestures_tips_and_calibration(tmp_path):
+    """The counting gestures (folded fingers, the thumb tucked): the annotated tips found on
+    the fitted model (measured 39 of 55 within 15 px; the goal is all of them), and a shape
+    written by calibrate that track --shape then keeps."""
+    from tests.conftest import REAL_DATA
+    from tracker.evaluate import read_annotations, tips_against_annotations
+
+    rec = REAL_DATA / "sr305-gestures"
+    shape = tmp_path / "shape.json"
+    r = subprocess.run([sys.executable, "-m", "tracker", "calibrate", str(rec), "--out", str(shape)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    scale = json.loads(shape.read_text())["hand_shape"]["scale"]
+    assert 0.85 < scale < 1.1
+    out = tmp_path / "t.jsonl"
+    r = subprocess.run([sys.executable, "-m", "tracker", "track", str(rec), "--out", str(out),
+                        "--shape", str(shape)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    track = read_track(out)
+    assert all(t["hand_shape"]["scale"] == pytest.approx(scale) for t in track)
+    t = tips_against_annotations(track, read_annotations(rec), RecordingReader(rec).intrinsics)
+    assert t["annotated"] == 55 and t["model"] >= 34, t
+    bad = subprocess.run([sys.executable, "-m", "tracker", "track", str(rec), "--out", str(out),
+                          "--overwrite", "--shape", str(tmp_path / "none.json")],
+                         capture_output=True, text=True)
+    assert bad.returncode == 1 and "none.json: cannot read" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1

@@ -103,13 +103,41 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _shape_options(args: argparse.Namespace) -> dict:
+    """Tracker keywords of ``--hand-scale`` and ``--shape`` (one-line errors on bad input)."""
+    import json
+
+    from .model import HandShape
+
+    if getattr(args, "shape", None):
+        p = Path(args.shape)
+        try:
+            obj = json.loads(p.read_text())
+        except OSError as e:
+            raise ValueError(f"{p}: cannot read ({e.strerror or e})") from None
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{p}: malformed JSON ({e.msg})") from None
+        try:
+            shape = HandShape.from_json(obj.get("hand_shape", obj) if isinstance(obj, dict) else obj)
+        except ValueError as e:
+            raise ValueError(f"{p}: {e}") from None
+        return {"shape": shape, "calibrate": False}
+    if getattr(args, "hand_scale", None) is not None:
+        if not 0.3 < args.hand_scale < 3.0:
+            raise ValueError(f"--hand-scale {args.hand_scale:g}: give a factor between 0.3 and 3 "
+                             "(1 = the model's adult hand)")
+        return {"shape": HandShape(scale=args.hand_scale), "fix_scale": True}
+    return {}
+
+
 def cmd_track(args: argparse.Namespace) -> int:
     from .evaluate import track_recording
     from .io import RecordingReader
 
     n = len(RecordingReader(args.rec))
     summary = track_recording(args.rec, args.out, hand=args.hand, overwrite=args.overwrite,
-                              progress=_progress("track") if n > 30 else None)
+                              progress=_progress("track") if n > 30 else None,
+                              tracker_kw=_shape_options(args))
     ms = ", ".join(f"{k} {v:.1f}" for k, v in summary.timing_ms.items())
     skipped = f"; {len(summary.skipped)} unreadable frames skipped" if summary.skipped else ""
     print(f"tracked {args.rec}: hand found on {summary.tracked} of {summary.frames} frames{skipped}; "
@@ -117,25 +145,90 @@ def cmd_track(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    import json
+
+    from .evaluate import track_recording
+    from .io import RecordingReader
+
+    out = Path(args.out)
+    if out.is_dir():
+        raise ValueError(f"{out}: is a folder; give the name of a .json file")
+    if out.exists() and not args.overwrite:
+        raise ValueError(f"{out}: exists; refusing to overwrite it (pass --overwrite)")
+    n = len(RecordingReader(args.rec))
+    summary = track_recording(args.rec, None, hand=args.hand, tracker_kw=_shape_options(args),
+                              progress=_progress("calibrate") if n > 30 else None)
+    shapes = [ln["hand_shape"] for ln in summary.lines if ln.get("hand_found") and "hand_shape" in ln]
+    if not shapes:
+        raise ValueError(f"{args.rec}: no hand found in any frame, so there is nothing to calibrate")
+    shape = shapes[-1]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"hand_shape": shape, "recording": str(args.rec),
+                               "frames": summary.frames}, indent=2) + "\n")
+    k = ", ".join(f"{f} {v:.3f}" for f, v in shape["finger_scale"].items())
+    print(f"calibrated on {args.rec} ({summary.tracked} of {summary.frames} frames with a hand): "
+          f"scale {shape['scale']:.3f}; fingers {k}\n  wrote {out}; use it with "
+          f"python -m tracker track REC --shape {out}")
+    return 0
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     import json
 
-    from .evaluate import evaluate, print_metrics, read_track, track_recording
+    from .evaluate import (evaluate, fit_of_track, print_fit, print_metrics, read_annotations,
+                           read_track, summarize_fit, tips_against_annotations, track_recording)
     from .io import RecordingReader
 
     rec = RecordingReader(args.rec)
     truth = rec.ground_truth()
-    if truth is None:
-        raise ValueError(f"{args.rec}: has no gt.jsonl, so there is nothing to compare with")
     if args.track:
         track = read_track(args.track)
     else:
-        track = track_recording(args.rec, None, hand=args.hand, progress=_progress("track")).lines
-    res, _ = evaluate(track, truth)
-    print_metrics(res, f"{args.rec}: track {args.track or '(tracked now)'} against gt.jsonl")
+        track = track_recording(args.rec, None, hand=args.hand, progress=_progress("track"),
+                                tracker_kw=_shape_options(args)).lines
+    res = {}
+    source = f"track {args.track or '(tracked now)'}"
+    if truth is not None:
+        res, _ = evaluate(track, truth)
+        print_metrics(res, f"{args.rec}: {source} against gt.jsonl")
+    per = fit_of_track(args.rec, track, hand=args.hand, progress=_progress("fit"))
+    res["fit"] = summarize_fit(per)
+    print_fit(res["fit"], f"{args.rec}: {source}, label-free fit (no ground truth used)")
+    ann = read_annotations(args.rec)
+    if ann is not None:
+        t = tips_against_annotations(track, ann, rec.intrinsics)
+        res["annotated_tips"] = t
+        print(f"  annotated tips     {t['detected']} of {t['annotated']} detected, {t['model']} of "
+              f"{t['annotated']} on the model, within 15 px with the right name")
+    if args.plots:
+        _fit_plots(args, per, track)
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
     return 0
+
+
+def _fit_plots(args: argparse.Namespace, per: list[dict], track: list[dict]) -> None:
+    import numpy as np
+
+    from . import viz
+    from .bench_real import fit_pictures
+
+    folder = Path(args.plots)
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"{folder}: is a file; give a folder for the plots")
+    folder.mkdir(parents=True, exist_ok=True)
+    d2m = np.array([min(p["data_to_model_mm"], 50.0) for p in per])
+    m2d = np.array([100.0 * p["model_to_data"] for p in per])
+    curve = np.vstack([viz.line_plot({"data to model": d2m}, "data to model, per frame", "mm",
+                                     hline=8.0, hline_label="fits under 8 mm"),
+                       viz.line_plot({"model to data": m2d}, "model to data, per frame", "%",
+                                     hline=15.0, hline_label="fits under 15 %")])
+    viz.save_png(folder / "fit_per_frame.png", curve)
+    step = max(1, len(track) // 24)
+    sheet = fit_pictures(args.rec, track, folder / "fit_frames.png",
+                         frames={t["frame"] for t in track[::step]})
+    print(f"  plots: {folder / 'fit_per_frame.png'}, {sheet}")
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -145,6 +238,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.name == "tracker":
         kw.update(sequences=args.sequence, plots=args.plots, noises=args.noise,
                   progress=lambda it, desc: _progress(desc)(it))
+    elif args.name == "real":
+        kw = {"pictures": args.plots or args.pictures, "progress": lambda it, desc: _progress(desc)(it)}
     elif args.name in ("parsing", "fingertips"):
         if args.step:
             kw["step"] = args.step
@@ -152,6 +247,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
                   progress=lambda it, desc: _progress(desc)(it))
     bench.run(args.name, json_path=args.json, **kw)
     return 0
+
+
+def _add_shape_options(s: argparse.ArgumentParser) -> None:
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--hand-scale", type=float, default=None, metavar="S",
+                   help="the hand's overall size (1 = the model's adult hand, about 190 mm from "
+                   "wrist to middle fingertip); default: estimated while tracking")
+    g.add_argument("--shape", metavar="SHAPE.json", help="a hand shape written by calibrate "
+                   "(scale and finger lengths), kept as it is")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -201,15 +305,34 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, metavar="FILE.jsonl", help="track output to write")
     s.add_argument("--hand", choices=("right", "left"), default=None,
                    help="default: the recording's hand (right when unknown)")
+    _add_shape_options(s)
     s.add_argument("--overwrite", action="store_true", help="replace FILE.jsonl if it exists")
     s.set_defaults(func=cmd_track)
 
-    s = sub.add_parser("eval", help="compare a track of a recording with its ground truth",
-                       description="Local pose error, global rotation error, fingertip metrics "
-                       "(DESIGN.md) of a track against the recording's gt.jsonl.")
-    s.add_argument("rec", metavar="REC", help="recording folder with gt.jsonl")
+    s = sub.add_parser("calibrate", help="estimate a hand's size and finger lengths from a recording",
+                       description="Track a recording while estimating the hand's shape (the "
+                       "overall scale and each finger's length factor, from frames that show the "
+                       "open hand) and write it as JSON, for track --shape.")
+    s.add_argument("rec", metavar="REC", help="recording folder")
+    s.add_argument("--out", required=True, metavar="SHAPE.json", help="hand shape to write")
+    s.add_argument("--hand", choices=("right", "left"), default=None,
+                   help="default: the recording's hand (right when unknown)")
+    s.add_argument("--hand-scale", type=float, default=None, metavar="S",
+                   help="keep this overall scale and estimate only the finger lengths")
+    s.add_argument("--overwrite", action="store_true", help="replace SHAPE.json if it exists")
+    s.set_defaults(func=cmd_calibrate)
+
+    s = sub.add_parser("eval", help="score a track of a recording, with or without ground truth",
+                       description="The label-free fit of a track (does the fitted model explain "
+                       "the depth? docs/conventions.md), on any recording; with gt.jsonl also the "
+                       "local pose error, global rotation error and fingertip metrics; with "
+                       "annotations.json the marked fingertips found within 15 px.")
+    s.add_argument("rec", metavar="REC", help="recording folder")
     s.add_argument("--track", metavar="FILE.jsonl", help="track output (default: track REC now)")
     s.add_argument("--hand", choices=("right", "left"), default=None, help="when tracking now")
+    _add_shape_options(s)
+    s.add_argument("--plots", metavar="DIR", help="write the per-frame fit curve and pictures of "
+                   "the model over the depth here")
     s.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
     s.set_defaults(func=cmd_eval)
 
@@ -218,8 +341,9 @@ def build_parser() -> argparse.ArgumentParser:
                        "Without a name: the whole tracker on the six sequences, clean and noisy, "
                        "beside the paper's figures.")
     s.add_argument("name", nargs="?", default="tracker",
-                   choices=("tracker", "render", "parsing", "fingertips"), help="tracker (default): "
-                   "the whole tracker, pose errors and speed per stage; render: renderer "
+                   choices=("tracker", "real", "render", "parsing", "fingertips"), help="tracker (default): "
+                   "the whole tracker, pose errors and speed per stage, then the real recordings; "
+                   "real: the real recordings of assets/real, label-free; render: renderer "
                    "speed at 320 x 240; parsing: detection + hand parsing on the six sequences "
                    "(Table 1); fingertips: fingertip localization with its ablations")
     s.add_argument("--noise", action="append", choices=("kinect", "none"),

@@ -328,6 +328,10 @@ def run(name: str, json_path: str | None = None, **kw) -> dict:
         from .bench_tracker import bench_tracker, print_tracker
 
         fn, show = bench_tracker, print_tracker
+    elif name == "real":
+        from .bench_real import bench_real, print_real
+
+        fn, show = bench_real, print_real
     else:
         fn, show = BENCHES[name]
     res = fn(**kw)

@@ -22,8 +22,11 @@ PAPER_FPS = 5.0
 
 
 def bench_tracker(frames: int | None = None, sequences=None, noises=None, plots: str | None = None,
-                  progress=None, tracker_kw: dict | None = None) -> dict:
+                  progress=None, tracker_kw: dict | None = None, real: bool = True) -> dict:
+    """The six sequences, clean and noisy (``noises``), each tracked by a fresh tracker; and,
+    with ``real``, the label-free table of the real recordings (tracker.bench_real)."""
     from .evaluate import frame_errors, summarize
+    from .fit import FitMeasure, segment_hand
     from .model import HandModel
     from .parse import labeling_accuracy
     from .pipeline import Tracker
@@ -40,7 +43,8 @@ def bench_tracker(frames: int | None = None, sequences=None, noises=None, plots:
             for name in sequences:
                 poses = sequence_poses(name)[:frames]
                 rng = np.random.default_rng(1)
-                per, acc, ms, wall = [], [], [], []
+                per, acc, ms, wall, fits = [], [], [], [], []
+                measures = {}
                 strip_at = set(np.linspace(0, len(poses) - 1, 6).round().astype(int).tolist())
                 strip = []
                 with Tracker(K, **(tracker_kw or {})) as tracker:
@@ -54,6 +58,12 @@ def bench_tracker(frames: int | None = None, sequences=None, noises=None, plots:
                         gt = ground_truth(i, i / 30.0, poses[i], model, truth, K)
                         line = state.to_json()
                         per.append(frame_errors(line, gt))
+                        # the label-free fit, as eval measures it on a recording
+                        shape = tracker.model.shape
+                        if shape not in measures:
+                            measures[shape] = FitMeasure(tracker.model)
+                        fits.append(measures[shape].measure(state.pose if state.hand_found else None,
+                                                            segment_hand(depth, K), K).ok)
                         if state.hand_found:
                             ms.append(state.timing_ms)
                             acc.append(labeling_accuracy(state.labels, truth.labels, depth))
@@ -63,6 +73,7 @@ def bench_tracker(frames: int | None = None, sequences=None, noises=None, plots:
                             strip.append((i, depth, state))
                 row = {"sequence": name, "noise": noise, **summarize(per, len(poses)),
                        "labeling_accuracy_pct": 100.0 * float(np.mean(acc)),
+                       "fit_pct": 100.0 * float(np.mean(fits)),
                        "ms": {k: float(np.median([m[k] for m in ms])) for k in (ms[0] if ms else {})},
                        "fps": 1e3 / float(np.median(wall))}
                 rows.append(row)
@@ -76,6 +87,11 @@ def bench_tracker(frames: int | None = None, sequences=None, noises=None, plots:
     res["machine"] = _machine()
     if plots:
         _plots(Path(plots), curves, strips, model, K, sequences)
+    if real:
+        from .bench_real import bench_real
+
+        res["real"] = bench_real(pictures=plots, tracker_kw=tracker_kw,
+                                 progress=progress)
     return res
 
 
@@ -145,8 +161,13 @@ def print_tracker(res: dict) -> None:
         line("detected tip error mm", rows, lambda r: f"{r['fingertip_error_mm']:.1f}")
         line("model tip error mm", rows, lambda r: f"{r['model_fingertip_error_mm']:.1f}")
         line("labeling accuracy %", rows, lambda r: f"{r['labeling_accuracy_pct']:.1f}")
+        line("label-free fit %", rows, lambda r: f"{r['fit_pct']:.1f}")
         line("hand tracked %", rows, lambda r: f"{r['tracked_pct']:.1f}")
         line("frames per second", rows, lambda r: f"{r['fps']:.1f}")
-        for k in ("detect", "parse", "fingertips", "pose", "total"):
+        for k in ("detect", "parse", "fingertips", "pose", "refine", "fit", "shape", "total"):
             line(f"  {k} ms (median)", rows, lambda r, k=k: f"{r['ms'][k]:.1f}")
     print(f"  paper: about {PAPER_FPS:g} frames per second (C++, Intel i5 750)")
+    if "real" in res:
+        from .bench_real import print_real
+
+        print_real(res["real"])

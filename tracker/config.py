@@ -168,7 +168,7 @@ class PoseConfig:
     #: CCD: sweeps over the three free angles of each chain; each 1D step tries these offsets
     #: (degrees, both signs) from the current value and keeps the best (2 sweeps: 1.2 ms a
     #: frame less than 3, for about 0.1 to 0.25 deg more local error on noisy sequences 1, 4, 6)
-    ccd_sweeps: int = 2
+    ccd_sweeps: int = 1
     ccd_steps_deg: tuple = (1.0, 3.0, 8.0, 20.0, 45.0)
     #: pull toward the predicted angles (per rad^2, against m^2 of fingertip error)
     prior_weight: float = 1e-5
@@ -296,6 +296,10 @@ class HypothesisConfig:
                               (82.0, 0.0, 98.0), (82.0, 0.0, 98.0))
     #: refinement iterations given to each candidate, then to the best
     brief_iterations: int = 3
+    #: added to the score of the back of the hand toward the camera: the depth hardly tells
+    #: it from the palm (the model's palm is nearly as thick on both sides), and a player
+    #: faces the camera with the palm; the score's units are RefineConfig.score_scales
+    back_cost: float = 1.0
     #: the fit stays bad this many frames: try the candidates again
     recover_after: int = 3
 

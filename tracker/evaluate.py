@@ -240,3 +240,45 @@ def print_fit(res: dict, title: str = "") -> None:
     print(f"  frames {res['frames']}: the model explains the depth on {res['fit_pct']:.1f} %\n"
           f"  data to model   median {d['median']:.1f} mm, p90 {d['p90']:.1f} mm (a frame fits under 8 mm)\n"
           f"  model to data   median {m['median']:.1f} %, p90 {m['p90']:.1f} % (a frame fits under 15 %)")
+
+
+def tips_against_annotations(track: list[dict], annotations: dict, K, radius_px: float = 15.0) -> dict:
+    """Annotated fingertips (``annotations.json`` of a real recording: ``frames -> {frame:
+    {"fingertips": {finger: [u, v] | null}}}``) found and named right within ``radius_px``:
+    by the detected tips (``fingertips_px``) and by the fitted model's (``model_fingertips``,
+    projected with the recording's intrinsics ``K``). Also lists the misses."""
+    from .camera import project
+
+    by_frame = {t["frame"]: t for t in track}
+    out = {"annotated": 0, "detected": 0, "model": 0, "missed": []}
+    for key, ann in annotations.get("frames", {}).items():
+        line = by_frame.get(int(key))
+        for f in FINGERS:
+            truth = ann.get("fingertips", {}).get(f)
+            if truth is None:
+                continue
+            out["annotated"] += 1
+            det = model = None
+            if line is not None and line.get("hand_found"):
+                det = (line.get("fingertips_px") or {}).get(f)
+                m = (line.get("model_fingertips") or {}).get(f)
+                model = None if m is None else project(np.asarray(m, float)[None], K)[0]
+            err_d = np.inf if det is None else float(np.hypot(*np.subtract(det, truth)))
+            err_m = np.inf if model is None else float(np.hypot(*np.subtract(model, truth)))
+            out["detected"] += err_d <= radius_px
+            out["model"] += err_m <= radius_px
+            if err_m > radius_px:
+                out["missed"].append({"frame": int(key), "finger": f,
+                                      "model_px": None if model is None else round(err_m, 1)})
+    return out
+
+
+def read_annotations(rec_path: str | Path) -> dict | None:
+    """``annotations.json`` of a recording (fingertips marked by eye), or None."""
+    p = Path(rec_path) / "annotations.json"
+    if not p.is_file():
+        return None
+    try:
+        return json.loads(p.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{p}: malformed JSON ({e.msg})") from None

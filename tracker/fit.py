@@ -150,17 +150,17 @@ class DistanceGrid:
         f = (local - self.origin) / self.step
         i0 = np.floor(f).astype(int)
         top = np.array(self.shape) - 1
-        ok = np.all((i0 >= 0) & (i0 < top), axis=1)
-        i0 = np.clip(i0, 0, top - 1)
-        w = f - i0
+        ok = np.flatnonzero(np.all((i0 >= 0) & (i0 < top), axis=1))
+        d = np.full(len(local), np.inf)
+        g = np.zeros((len(local), 3))
+        i0, w = i0[ok], f[ok] - i0[ok]
         # the 8 corners of each point's cell at once: flat indices and trilinear weights
         base = (i0[:, 0] * self.shape[1] + i0[:, 1]) * self.shape[2] + i0[:, 2]
         idx = base[:, None] + self._corner_offsets
         wc = np.prod(np.where(self._corners[None], w[:, None, :], 1.0 - w[:, None, :]), axis=2)
-        d = np.einsum("nc,nc->n", wc, self._flat_values[idx])
-        g = np.einsum("nc,nck->nk", wc, self._flat_grad[idx])
-        g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12)
-        d[~ok] = np.inf
+        d[ok] = np.einsum("nc,nc->n", wc, self._flat_values[idx])
+        gk = np.einsum("nc,nck->nk", wc, self._flat_grad[idx])
+        g[ok] = gk / np.maximum(np.linalg.norm(gk, axis=1, keepdims=True), 1e-12)
         return d, g
 
 
@@ -322,20 +322,23 @@ class FitMeasure:
         return int(round(self.cfg.slack_m * K.fx / max(z, 1e-3)))
 
     def measure(self, pose: Pose | None, hand: HandPoints, K: Intrinsics,
-                max_points: int | None = None) -> Fit:
+                max_points: int | None = None, distances: np.ndarray | None = None) -> Fit:
         """The fit of ``pose`` to the hand points of one frame.
 
         ``max_points`` evenly subsamples the hand's points for data to model (the tracker's
-        per-frame use; the median hardly moves).
+        per-frame use; the median hardly moves); ``distances`` gives them instead, when
+        already known (the refinement's, of a sample of the hand's points, m).
         """
         if pose is None or not hand.found:
             return Fit.none()
         cfg = self.cfg
-        pts = hand.points
-        if max_points and len(pts) > max_points:
-            pts = pts[np.linspace(0, len(pts) - 1, max_points).astype(int)]
         kin = self.model.forward(pose)
-        d2m = float(np.median(self.skin.distance(pts, pose, kin))) * 1e3
+        if distances is None:
+            pts = hand.points
+            if max_points and len(pts) > max_points:
+                pts = pts[np.linspace(0, len(pts) - 1, max_points).astype(int)]
+            distances = self.skin.distance(pts, pose, kin)
+        d2m = float(np.median(distances)) * 1e3
         verts = self.model.posed_vertices(pose, kin.bones)[self._hand_vertices]
         near = free_space_depth(hand.depth_mm, self.slack_px(hand, K))
         m2d = model_to_data_share(verts, near, K, cfg.behind_mm)

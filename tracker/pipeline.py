@@ -51,6 +51,7 @@ class HandState:
     fit: Fit | None = None                    # how well the pose explains the frame
     shape: HandShape | None = None            # the hand's size and side
     targets: dict = field(default_factory=dict)   # the 3D targets the model's tips were fitted to
+    start: dict | None = None                 # at a start: each candidate's score, the kept one's name
 
     def to_json(self) -> dict:
         """One line of the track output (DESIGN.md)."""
@@ -237,6 +238,7 @@ class Tracker:
         cfg = self.config
         t0 = time.perf_counter()
         hand = self.hand_points(det, depth_mm)
+        distances = None
         if cfg.refine_pose and hand.found:
             data = FrameData.build(hand, self.K, cfg.refine.max_points,
                                    slack_px=cfg.refine.silhouette_slack_px, seed=self.frame)
@@ -247,26 +249,29 @@ class Tracker:
                 # (tracker.open_hand) hold the model's tips throughout and their fingers are not
                 # searched; other tips, named by labels that rest on a guess, are not used
                 named = tips if named else None
-                best = None
+                best, scores = None, {}
                 for name, cand in start_poses(pose, self.model, cfg.hypotheses, self._others(det)):
                     r = self.refiner.refine(cand, data, tips=named,
                                             iterations=cfg.hypotheses.brief_iterations)
-                    score = self.refiner.score(r, named)
+                    scores[name] = score = self.refiner.score(r, named) + \
+                        (cfg.hypotheses.back_cost if name == "back" else 0.0)
                     if best is None or score < best[0]:
                         best = (score, r, name)
+                state.start = {"kept": best[2], "scores": scores}
                 held = [f for f in FINGERS if named and named.get(f) is not None]
                 pose = self.refiner.finger_search(best[1].pose, data, held=held)
-                state.pose = self.refiner.refine(pose, data, tips=named,
-                                                 iterations=cfg.refine.start_iterations).pose
+                res = self.refiner.refine(pose, data, tips=named, iterations=cfg.refine.start_iterations)
             else:
                 # the depth alone: on the synthetic sequences the detected tips, pulled in
                 # too, made the pose worse (their visible-surface offsets are not exact)
-                state.pose = self.refiner.refine(pose, data).pose
+                res = self.refiner.refine(pose, data)
+            state.pose, distances = res.pose, res.distances
             kin = self.model.forward(state.pose)
             state.model_fingertips = {f: kin.fingertips[i] for i, f in enumerate(FINGERS)}
         t1 = time.perf_counter()
-        state.fit = self.fit_measure.measure(state.pose, hand, self.K, max_points=cfg.fit_points) \
-            if hand.found else Fit.none()
+        # data to model from the refinement's distances (a sample of the hand's points)
+        state.fit = self.fit_measure.measure(state.pose, hand, self.K, max_points=cfg.fit_points,
+                                             distances=distances) if hand.found else Fit.none()
         self._bad = 0 if state.fit.ok else self._bad + 1
         t2 = time.perf_counter()
         state.shape = self.model.shape

@@ -62,8 +62,10 @@ class FrameData:
         """From the hand's points (``max_points`` of them drawn, seeded); the silhouette is the
         hand's pixels dilated by ``slack_px``."""
         pts = hand.points
-        if len(pts) > max_points:
-            pts = pts[np.random.default_rng(seed).choice(len(pts), max_points, replace=False)]
+        if len(pts) > max_points:      # evenly over the image, from a seeded offset
+            stride = len(pts) / max_points
+            start = np.random.default_rng(seed).random() * stride
+            pts = pts[(start + stride * np.arange(max_points)).astype(int)]
         # the nearest hand pixel of every pixel: the distance transform's label of the nearest
         # zero (hand) pixel, and a table of the labelled pixels' coordinates
         mask = hand.mask
@@ -83,6 +85,7 @@ class RefineResult:
     energy: float               # the final E (m^2, weighted)
     data_mm: float              # mean data-to-model distance, each capped at RefineConfig.data_cap_m
     off_share: float            # share of the skin samples off the hand or in front of it
+    distances: np.ndarray       # (N,) distance of each of the frame's points to the skin (m)
     iterations: int
 
 
@@ -126,9 +129,7 @@ class PoseRefiner:
         wrist_y = self.model.wrist[1]
         for pc in self.model.pieces:
             n = max(6, int(round(pc.mesh.area * 1e4 * per_cm2)))
-            x, _ = trimesh.sample.sample_surface_even(pc.mesh, n, seed=0) if n < 2000 else \
-                trimesh.sample.sample_surface(pc.mesh, n, seed=0)
-            x = np.asarray(x)
+            x = np.asarray(trimesh.sample.sample_surface(pc.mesh, n, seed=0)[0])
             if pc.label == LABELS["forearm"]:
                 # only the wrist end: the data keep only a hand's reach of the forearm
                 x = x[x[:, 1] > wrist_y - self.cfg.forearm_reach_m]
@@ -297,17 +298,20 @@ class PoseRefiner:
                     tip = kin.fingertips[i]
                     blocks.append((np.full(3, 3 + 3 * i), np.tile(tip, (3, 1)), np.eye(3) * wt,
                                    (tip - np.asarray(tips[f])) * wt))
-        return blocks, e_data, off_share
+        return blocks, (e_data, off_share, np.abs(resid))
 
-    def _linearize(self, pose: Pose, frame: FrameData, tips: dict | None):
-        """Residuals r and Jacobian J (r + J delta ~ r(theta + delta)), weights folded in,
-        and the energy's parts for the result."""
+    def _linearize(self, pose: Pose, frame: FrameData, tips: dict | None, jacobian: bool = True):
+        """Residuals r and Jacobian J (r + J delta ~ r(theta + delta); None unless
+        ``jacobian``), weights folded in, and the energy's parts for the result: the mean
+        capped data distance, the share of skin off the hand, each point's distance."""
         kin = self.model.forward(pose)
-        W, V = self.twists(pose, kin)
-        blocks, e_data, off_share = self._blocks(pose, kin, frame, tips)
-        J = np.vstack([self._rows(W, V, b, x, a) for b, x, a, _ in blocks])
+        blocks, stats = self._blocks(pose, kin, frame, tips)
+        J = None
+        if jacobian:
+            W, V = self.twists(pose, kin)
+            J = np.vstack([self._rows(W, V, b, x, a) for b, x, a, _ in blocks])
         r = np.concatenate([res for *_, res in blocks])
-        return r, J, e_data, off_share
+        return r, J, stats
 
     # ---- the hand's shape (tracker.shape)
     def _shape_rows(self, pose: Pose, kin: Kinematics, bones, x, a) -> np.ndarray:
@@ -334,7 +338,7 @@ class PoseRefiner:
         change that would best explain this frame is -H^-1 g (tracker.shape sums them)."""
         kin = self.model.forward(pose)
         W, V = self.twists(pose, kin)
-        blocks, _, _ = self._blocks(pose, kin, frame, None)
+        blocks, _ = self._blocks(pose, kin, frame, None)
         Jp = np.vstack([self._rows(W, V, b, x, a) for b, x, a, _ in blocks])
         Js = np.vstack([self._shape_rows(pose, kin, b, x, a) for b, x, a, _ in blocks])
         r = np.concatenate([res for *_, res in blocks])
@@ -446,10 +450,11 @@ class PoseRefiner:
         wp = np.sqrt(self._prior_weights())
         lam = cfg.damping
         cur = pose
-        r, J, e_data, off = self._linearize(cur, frame, tips)
+        n_it = iterations if iterations is not None else cfg.iterations
+        r, J, stats = self._linearize(cur, frame, tips, jacobian=n_it > 0)
         pr = self._prior(cur, ref) * wp
         energy = float(r @ r + pr @ pr)
-        n_it = iterations if iterations is not None else cfg.iterations
+        best = (energy, cur, stats)
         for it in range(n_it):
             A = J.T @ J + np.diag(wp ** 2)
             g = J.T @ r + wp * pr
@@ -457,16 +462,20 @@ class PoseRefiner:
             # a trust region: directions the frame hardly constrains (a finger with few points
             # on it) must not take a wild first step
             delta *= min(1.0, 1.0 / np.max(np.abs(delta) / self._max_step))
-            cand = self._step(cur, delta)
-            r2, J2, e2, off2 = self._linearize(cand, frame, tips)
-            pr2 = self._prior(cand, ref) * wp
-            en2 = float(r2 @ r2 + pr2 @ pr2)
-            if en2 < energy:
-                cur, r, J, e_data, off, pr, energy = cand, r2, J2, e2, off2, pr2, en2
-                lam = max(lam * 0.3, 1e-6)
-                if np.abs(delta).max() < cfg.converged:
-                    break
-            else:
-                lam *= 10.0
-        return RefineResult(pose=cur, energy=energy, data_mm=e_data * 1e3,
-                            off_share=off, iterations=it + 1 if n_it else 0)
+            # every step is taken, as ICP does: the energy jumps where correspondences change
+            # (the nearest piece of skin, a sample's pixel), so a step that raises it can still
+            # lead on; the damping follows, and the best pose seen is the answer
+            cur = self._step(cur, delta)
+            last = it == n_it - 1 or np.abs(delta).max() < cfg.converged
+            r, J, stats = self._linearize(cur, frame, tips, jacobian=not last)
+            pr = self._prior(cur, ref) * wp
+            en = float(r @ r + pr @ pr)
+            lam = max(lam * 0.3, 1e-6) if en < energy else lam * 4.0
+            energy = en
+            if en < best[0]:
+                best = (en, cur, stats)
+            if last:
+                break
+        energy, cur, (e_data, off, dist) = best
+        return RefineResult(pose=cur, energy=energy, data_mm=e_data * 1e3, off_share=off,
+                            distances=dist, iterations=it + 1 if n_it else 0)

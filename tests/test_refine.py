@@ -1,0 +1,141 @@
+"""Whole-pose refinement (tracker.refine), start candidates (tracker.hypotheses), the hand's
+shape (tracker.shape)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tracker.camera import Intrinsics
+from tracker.fit import region_points
+from tracker.hypotheses import start_poses
+from tracker.model import ANGLE_INDEX, FINGER_ANGLE_INDEX, FINGERS, HandModel, HandShape, Pose, euler_to_matrix
+from tracker.refine import N_PARAMS, FrameData, PoseRefiner
+from tracker.render import Renderer
+from tracker.synth import BACKGROUND_MM, KinectNoise, sequence_poses
+
+K = Intrinsics.kinect_qvga()
+
+
+def _bent(pose: Pose) -> Pose:
+    p = pose.copy()
+    p.angles[ANGLE_INDEX["wrist_flex"]], p.angles[ANGLE_INDEX["wrist_dev"]] = 0.3, -0.2
+    return p
+
+
+@pytest.mark.parametrize("hand", ["right", "left"])
+def test_twists_are_the_derivatives_of_the_skin(hand):
+    # every parameter's analytic d x / d theta against finite differences of the posed
+    # skin samples: global, coupled finger angles, wrist; mirrored hands too
+    m = HandModel(HandShape(hand=hand))
+    ref = PoseRefiner(m)
+    pose = _bent(sequence_poses("grasp")[60])
+    kin = m.forward(pose)
+    W, V = ref.twists(pose, kin)
+    S, Sb = ref._samples
+    x0 = np.einsum("nij,nj->ni", kin.bones[Sb, :3, :3], S) + kin.bones[Sb, :3, 3]
+    J = np.stack([ref._rows(W, V, Sb, x0, np.tile(np.eye(3)[k], (len(x0), 1))) for k in range(3)], -1)
+    for j in range(N_PARAMS):
+        d = np.zeros(N_PARAMS)
+        d[j] = 1e-6
+        k2 = m.forward(ref._step(pose, d))
+        x1 = np.einsum("nij,nj->ni", k2.bones[Sb, :3, :3], S) + k2.bones[Sb, :3, 3]
+        assert np.abs((x1 - x0) / 1e-6 - J[:, j]).max() < 1e-5, f"parameter {j}"
+
+
+def _frame(pose, hand="right", noise=True, scale=1.0):
+    m = HandModel(HandShape(hand=hand, scale=scale))
+    with Renderer(K, m, background_mm=BACKGROUND_MM) as r:
+        depth = r.render(pose, with_points=False).depth_mm
+    if noise:
+        depth = KinectNoise().apply(depth, np.random.default_rng(0))
+    hand_pts = region_points(depth, (depth > 0) & (depth < BACKGROUND_MM - 100), K, pose.palm_center, 0.2)
+    return FrameData.build(hand_pts, K, 400, slack_px=1)
+
+
+def _errors(a: Pose, b: Pose):
+    local = np.degrees(np.abs(a.angles - b.angles)[FINGER_ANGLE_INDEX]).mean()
+    palm = np.linalg.norm(a.palm_center - b.palm_center) * 1e3
+    R = euler_to_matrix(*a.rotation).T @ euler_to_matrix(*b.rotation)
+    rot = np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+    return local, palm, rot
+
+
+@pytest.mark.parametrize("hand", ["right", "left"])
+def test_refinement_recovers_a_perturbed_pose(hand):
+    """From about 5 mm, 3 degrees of rotation and 4 degrees on each finger angle off (what the
+    paper's stages leave on a tracked frame), on a noisy frame with a bent wrist: back to the
+    truth within about a degree and a millimetre. The thumb, lying along the palm, can stop in
+    a local minimum that costs a few degrees (one frame of the six here: 3.8 deg, the palm 1.8
+    mm and 1.6 deg off with it), so the medians are held tight and the worst loosely."""
+    m = HandModel(HandShape(hand=hand))
+    ref = PoseRefiner(m)
+    rng = np.random.default_rng(3)
+    errs = []
+    for i in (20, 90, 150):
+        truth = _bent(sequence_poses("grasp")[i])
+        data = _frame(truth, hand)
+        start = truth.copy()
+        start.palm_center = truth.palm_center + rng.normal(0, 0.003, 3)
+        start.rotation = truth.rotation + np.radians(rng.normal(0, 2, 3))
+        ch = ref.chains
+        start.angles = ch.angles_of(np.clip(ch.free_of(truth.angles) + np.radians(rng.normal(0, 4, (5, 3))),
+                                            ch.lo, ch.hi), truth.angles)
+        got = ref.refine(start, data, iterations=12).pose
+        errs.append(_errors(got, truth))
+    local, palm, rot = np.array(errs).T
+    assert np.median(local) < 1.8 and local.max() < 5.0, local
+    assert np.median(palm) < 1.0 and palm.max() < 3.0, palm
+    assert np.median(rot) < 0.8 and rot.max() < 2.5, rot
+
+
+def test_finger_search_folds_a_folded_finger():
+    # the truth has the ring and pinky folded; the start has every finger straight (an open
+    # hand's guess): the grid search folds those two and leaves the others straight
+    truth = sequence_poses("single-finger")[0].copy()
+    ch = PoseRefiner(HandModel()).chains
+    free = ch.free_of(truth.angles)
+    free[3:5, 0], free[3:5, 2] = np.radians(80), np.radians(90)
+    truth.angles = ch.angles_of(free, truth.angles)
+    data = _frame(truth)
+    ref = PoseRefiner(HandModel())
+    start = truth.copy()
+    start.angles = ch.angles_of(np.zeros((5, 3)), truth.angles)
+    got = ch.free_of(ref.finger_search(start, data).angles)
+    assert np.degrees(got[3:5, [0, 2]]).min() > 45.0
+    assert np.degrees(got[1:3, [0, 2]]).max() < 20.0
+
+
+def test_start_candidates():
+    base = sequence_poses("rotation")[0]
+    cands = dict(start_poses(base, HandModel(), others={"previous": base}))
+    assert {"stages", "previous", "back"} <= set(cands) and any(n.startswith("curl") for n in cands)
+    # the back of the hand faces the camera: the palm normal (hand +z) turned over
+    n0 = euler_to_matrix(*base.rotation)[:, 2]
+    nb = euler_to_matrix(*cands["back"].rotation)[:, 2]
+    assert n0 @ nb < -0.99
+    assert all(np.allclose(p.palm_center, base.palm_center) for p in cands.values())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scale", [0.88, 1.12])
+def test_tracker_estimates_the_hand_scale(scale):
+    """A hand 12 % smaller or larger than the model, tracked with noise, never told: the
+    estimated scale within 2 % after 60 frames (measured 0.875 and 1.118), the finger factors
+    within 3 % of 1, and the pose then as good as the nominal hand's."""
+    from tracker.pipeline import Tracker
+
+    poses = sequence_poses("single-finger")[:70]
+    m = HandModel(HandShape(scale=scale))
+    rng = np.random.default_rng(1)
+    errs = []
+    with Renderer(K, m, background_mm=BACKGROUND_MM) as r, Tracker(K) as tr:
+        for i, p in enumerate(poses):
+            s = tr.update(KinectNoise().apply(r.render(p, with_points=False).depth_mm, rng))
+            if i >= 60:
+                errs.append(np.degrees(np.abs(s.pose.angles - p.angles)[FINGER_ANGLE_INDEX]).mean())
+        shape = tr.model.shape
+    assert abs(shape.scale / scale - 1) < 0.02, shape
+    assert all(abs(k - 1) < 0.03 for _, k in shape.finger_scale), shape
+    assert np.mean(errs) < 2.0
+    assert s.to_json()["hand_shape"]["scale"] == pytest.approx(shape.scale)
