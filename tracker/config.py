@@ -181,6 +181,9 @@ class PoseConfig:
     #: range of rz (degrees). The paper's eq. (1) allows -90 .. 90 (fingers upward); real
     #: users point their fingers anywhere, so the tracker allows the whole circle
     rz_range_deg: tuple = (-180.0, 180.0)
+    #: range of rx and ry (degrees): the paper's eq. (1) allows -15 .. 15; a hand held up to a
+    #: camera tilts further. None keeps eq. (1) (the tracker's pose_mode "paper" does)
+    tilt_range_deg: tuple | None = (-60.0, 60.0)
     #: "ours": free-space term (chains fitted without a tip): points at these shares along
     #: the two distal segments must not lie in front of the observed surface by more than
     #: the margin (mm); the weight is per finger, against the fingertip's squared error (m^2)
@@ -273,7 +276,9 @@ class RefineConfig:
     silhouette_weight: float = 1.0
     free_space_weight: float = 0.5
     free_space_margin_m: float = 0.015
+    #: the detected tips' pull at a start (named tips of an open hand), and on tracked frames
     tip_weight: float = 0.1
+    tracked_tip_weight: float = 0.0
     prior_translation: float = 1e-3
     prior_rotation: float = 1e-5
     prior_finger: float = 1e-6
@@ -348,6 +353,9 @@ class TrackerConfig:
     #: refine the paper stages' pose against the depth (tracker.refine; False: the paper's
     #: stages alone, as before)
     refine_pose: bool = True
+    #: rz of a tracked frame from the forearm's direction (False: the last pose's, the wrist
+    #: then bends in the refinement, the forearm only pulling through the wrist's prior)
+    forearm_rz: bool = True
     #: the tracker's own hand: the detected object within this of the palm centre (m, scale 1)
     hand_reach_m: float = 0.2
     #: the tracker's per-frame fit measures this many of the hand's points

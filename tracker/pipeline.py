@@ -11,8 +11,9 @@ when the hand has been lost. A start, or a fit that stays bad, tries several can
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
+import cv2
 import numpy as np
 
 from .camera import Intrinsics, project
@@ -21,7 +22,7 @@ from .detect import Detection, HandDetector
 from .fingertips import FingertipDetector, FingertipResult
 from .fit import Fit, FitMeasure, HandPoints, region_points
 from .hypotheses import start_poses
-from .model import ANGLE_NAMES, FINGERS, HandModel, HandShape, Pose
+from .model import ANGLE_NAMES, FINGERS, HandModel, HandShape, Pose, euler_to_matrix, matrix_to_euler
 from .open_hand import open_hand_fingertips, open_hand_pose
 from .parse import HandParser
 from .pose import PoseEstimator
@@ -52,6 +53,7 @@ class HandState:
     shape: HandShape | None = None            # the hand's size and side
     targets: dict = field(default_factory=dict)   # the 3D targets the model's tips were fitted to
     start: dict | None = None                 # at a start: each candidate's score, the kept one's name
+    fitted: dict = field(default_factory=dict)    # what the pose stage fitted each finger to
 
     def to_json(self) -> dict:
         """One line of the track output (DESIGN.md)."""
@@ -113,9 +115,9 @@ class Tracker:
         self.model = HandModel(HandShape(scale=shape.scale, finger_scale=shape.finger_scale, hand=hand))
         self.detector = HandDetector(intrinsics, config.detect)
         self.parser = HandParser(intrinsics, self.model, config.parse)
+        self.parse_mode, self.pose_mode, self.fps = parse_mode, pose_mode, fps
         self._use_model(self.model)
         self.shape_estimator = ShapeEstimator(config.shape, fix_scale=fix_scale, frozen=not calibrate)
-        self.parse_mode, self.pose_mode, self.fps = parse_mode, pose_mode, fps
         self.frame = 0
         self._pose: Pose | None = None
         self._previous: Pose | None = None
@@ -133,7 +135,9 @@ class Tracker:
         self.model = model
         self.parser.set_model(model)
         self.fingertip_detector = FingertipDetector(cfg.fingertips, scale=model.shape.scale, model=model)
-        self.estimator = PoseEstimator(self.K, model, cfg.pose)
+        # the paper's own pose stage keeps its eq. (1)
+        pose_cfg = cfg.pose if self.pose_mode != "paper" else replace(cfg.pose, tilt_range_deg=None)
+        self.estimator = PoseEstimator(self.K, model, pose_cfg)
         self.fit_measure = FitMeasure(model, cfg.fit)
         self.refiner = PoseRefiner(model, cfg.refine, skin=self.fit_measure.skin)
 
@@ -262,9 +266,18 @@ class Tracker:
                 pose = self.refiner.finger_search(best[1].pose, data, held=held)
                 res = self.refiner.refine(pose, data, tips=named, iterations=cfg.refine.start_iterations)
             else:
-                # the depth alone: on the synthetic sequences the detected tips, pulled in
-                # too, made the pose worse (their visible-surface offsets are not exact)
-                res = self.refiner.refine(pose, data)
+                # a finger the pose stage had nothing to fit to (it then curls it a little
+                # toward a fist) starts from the last refined pose instead: the refinement
+                # sees it, where it is seen at all
+                if self._pose is not None and "predicted" in state.fitted.values():
+                    ch = self.refiner.chains
+                    free, last = ch.free_of(pose.angles), ch.free_of(self._pose.angles)
+                    alone = np.array([state.fitted.get(f) == "predicted" for f in FINGERS])
+                    pose = pose.copy()
+                    pose.angles = ch.angles_of(np.where(alone[:, None], last, free), pose.angles)
+                # the detected tips pull lightly: on the synthetic sequences a stronger pull
+                # made the pose worse (their visible-surface offsets are not exact)
+                res = self.refiner.refine(pose, data, tips=tips, tip_weight=cfg.refine.tracked_tip_weight)
             state.pose, distances = res.pose, res.distances
             kin = self.model.forward(state.pose)
             state.model_fingertips = {f: kin.fingertips[i] for i, f in enumerate(FINGERS)}
@@ -311,7 +324,8 @@ class Tracker:
         positions = {f: (tips.tips[f].position if f in tips.tips else None) for f in FINGERS}
         res = self.estimator.estimate(det, labels, positions, ref, prior=None, mode=self.pose_mode,
                                       rotation_hint=ctx.pose.rotation, depth_mm=depth_mm,
-                                      rotation=None if named is None else ref.rotation)
+                                      rotation=None if named is None else ref.rotation,
+                                      forearm_rz=self.config.forearm_rz or not self.config.refine_pose)
         t4 = time.perf_counter()
         for k, dt in zip(STAGES[1:4], (t2 - t1, t3 - t2, t4 - t3)):
             timing[k] = timing.get(k, 0.0) + dt * 1e3
@@ -324,7 +338,8 @@ class Tracker:
             fingertips_px={f: (tips.tips[f].pixel if f in kept else None) for f in FINGERS},
             model_fingertips={f: model_tips[i] for i, f in enumerate(FINGERS)},
             labels=labels, points=det.points, detection=det, tips=tips,
-            targets={f: (res.targets or {}).get(f) if f in kept else None for f in FINGERS})
+            targets={f: (res.targets or {}).get(f) if f in kept else None for f in FINGERS},
+            fitted=res.fitted)
 
     def _forearm_rz(self, det: Detection) -> float | None:
         """rz that points the fingers away from the detected forearm (None without one)."""
@@ -350,12 +365,15 @@ class Tracker:
         return abs(np.angle(np.exp(1j * (rz - ref.rotation[2])))) > np.radians(cfg.restart_turn_deg)
 
     def _predicted(self) -> Pose:
-        """The reference for this frame: the last pose, moved on by a damped share of its change."""
+        """The reference for this frame: the last pose, moved on by a damped share of its change
+        (the turn composed as a rotation, so rz crossing +-180 deg is a small turn)."""
         p = self._pose.copy()
         if self._previous is not None:
             k = self.config.prediction_gain
             p.palm_center = p.palm_center + k * (self._pose.palm_center - self._previous.palm_center)
-            p.rotation = p.rotation + k * (self._pose.rotation - self._previous.rotation)
+            R1, R0 = euler_to_matrix(*self._pose.rotation), euler_to_matrix(*self._previous.rotation)
+            turn = cv2.Rodrigues(R1 @ R0.T)[0] * k
+            p.rotation = matrix_to_euler(cv2.Rodrigues(turn)[0] @ R1)
         return p
 
     def model_fingertips_px(self, state: HandState) -> dict:

@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from .camera import Intrinsics, project
 from .config import PoseConfig
-from .model import (FINGER_LABEL, FINGERS, LABELS, HandModel, Pose, apply_coupling,
+from .model import (FINGER_LABEL, FINGERS, FOREARM_BONE, LABELS, HandModel, Pose, apply_coupling,
                     euler_to_matrix, finger_angle_slots)
 
 MODES = ("paper", "ours")
@@ -308,8 +308,11 @@ class PoseEstimator:
         keep &= SN[:, 2] > -0.2
         self._palm_surface = (S[keep], SN[keep], cKDTree(S[keep]))
         self._mirror = np.array([-1.0, 1.0, 1.0]) if model.mirrored else np.ones(3)
-        # eq. (1) for rx and ry; rz over the range the config allows (real hands point anywhere)
+        # eq. (1) for rx and ry, or the config's wider tilt (real palms tilt further); rz over
+        # the range the config allows (real hands point anywhere)
         self.limits_deg = np.array(model.table.global_limits_deg, float)
+        if config.tilt_range_deg is not None:
+            self.limits_deg[:2] = config.tilt_range_deg
         self.limits_deg[2] = config.rz_range_deg
 
     # ---- section 8.1
@@ -468,7 +471,7 @@ class PoseEstimator:
                  previous: Pose, prior: np.ndarray | None = None, mode: str = "ours",
                  rotation_hint: np.ndarray | None = None,
                  depth_mm: np.ndarray | None = None,
-                 rotation: np.ndarray | None = None) -> PoseResult:
+                 rotation: np.ndarray | None = None, forearm_rz: bool = True) -> PoseResult:
         """The pose of one frame: T_g from detection, theta_g from the palm (8.1), IK (8.2).
 
         ``det`` is the :class:`~tracker.detect.Detection`, ``labels`` the parsing, ``tips`` the
@@ -477,7 +480,8 @@ class PoseEstimator:
         ``depth_mm`` the whole frame (for the free-space term of mode "ours"), ``rotation``
         a global rotation measured otherwise (an open hand's fingertips at a start), which
         then replaces section 8.1 and the palm fit (its rigid 3 cm of wrist turns a real hand
-        whose wrist is bent).
+        whose wrist is bent). ``forearm_rz`` (mode "ours"): rz from the forearm's direction
+        (False: from ``previous``, when a later stage fits the wrist's bend).
         """
         if mode not in MODES:
             raise ValueError(f"unknown pose mode {mode!r}; choose one of {', '.join(MODES)}")
@@ -501,11 +505,11 @@ class PoseEstimator:
         rz_forearm = None
         if rotation is not None:
             rot = np.asarray(rotation, float).copy()
-        elif mode == "ours" and n is not None and det.forearm_dir is not None:
+        elif mode == "ours" and n is not None and det.forearm_dir is not None and forearm_rz:
             # beyond the paper: rz from the forearm's image direction, which a curled middle
             # finger does not disturb (the model's forearm is rigid with the palm). rz is
             # solved exactly: the model's forearm axis, projected, must take that direction.
-            rz_forearm = self._rz_from_forearm(det, n, fallback[2])
+            rz_forearm = self._rz_from_forearm(det, n, fallback[2], wrist=previous.angles)
             rot = rotation_from_vectors(n, np.array([-np.sin(rz_forearm), -np.cos(rz_forearm)]),
                                         self.limits_deg)
         # "ours": the palm ICP below starts from the last pose's palm centre (the detected one
@@ -536,10 +540,17 @@ class PoseEstimator:
         targets = {f: (tips.get(f) if fitted[f] == "tip" else None) for f in FINGERS}
         return PoseResult(pose=pose, normal=n, direction_uv=d, fitted=fitted, targets=targets)
 
-    def _rz_from_forearm(self, det, normal: np.ndarray, rz: float, iterations: int = 3) -> float:
+    def _rz_from_forearm(self, det, normal: np.ndarray, rz: float, iterations: int = 3,
+                         wrist: np.ndarray | None = None) -> float:
+        """rz that turns the model's forearm axis, projected, onto the forearm's image
+        direction; the forearm bent at the wrist as the angles ``wrist`` say (a pose's local
+        angles; None: straight), so a bent wrist's forearm does not turn the palm."""
         lim = self.limits_deg
         fa = self.model.table.raw["forearm"]
         axis = np.array([fa["start"], fa["end"]], float) * self.model.shape.scale
+        if wrist is not None:     # the forearm bone's transform in the hand frame
+            B = self.model.forward(Pose(np.zeros(3), np.zeros(3), wrist)).bones[FOREARM_BONE]
+            axis = (axis * self._mirror) @ B[:3, :3].T + B[:3, 3]
         du, dv = -forearm_axis(det)                            # forearm -> palm, in the image
         a_obs = np.arctan2(-du, -dv)
         for _ in range(iterations):
@@ -560,7 +571,7 @@ class PoseEstimator:
         centimetres off) and ``palm_icp_max_pair_m`` after; each step is the linearized
         point-to-plane least squares for a change of rx, ry (about the palm centre) and of the
         palm centre. rz is kept: the turn about the palm normal, which a flat palm hardly fixes,
-        is the forearm's. rx and ry stay inside eq. (1).
+        is the forearm's. rx and ry stay inside the limits (eq. (1), or the config's tilt).
         """
         cfg = self.cfg
         P = palm_points

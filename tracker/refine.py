@@ -229,7 +229,8 @@ class PoseRefiner:
                                np.full(15, c.prior_finger), np.full(2, c.prior_wrist)])
 
     # ---- the energy's terms, linearized
-    def _blocks(self, pose: Pose, kin: Kinematics, frame: FrameData, tips: dict | None):
+    def _blocks(self, pose: Pose, kin: Kinematics, frame: FrameData, tips: dict | None,
+                tip_weight: float | None = None):
         """The energy's residuals as blocks (bones, points x, directions a, residuals): each
         residual changes as a . dx of its skin point x on its bone (weights folded into a and
         the residual); and the mean capped data distance and the share of skin off the hand."""
@@ -292,7 +293,7 @@ class PoseRefiner:
         off_share = float((off.sum() + front.sum()) / n_s)
         # the detected fingertips
         if tips:
-            wt = np.sqrt(cfg.tip_weight)
+            wt = np.sqrt(cfg.tip_weight if tip_weight is None else tip_weight)
             for i, f in enumerate(FINGERS):
                 if tips.get(f) is not None:
                     tip = kin.fingertips[i]
@@ -300,12 +301,13 @@ class PoseRefiner:
                                    (tip - np.asarray(tips[f])) * wt))
         return blocks, (e_data, off_share, np.abs(resid))
 
-    def _linearize(self, pose: Pose, frame: FrameData, tips: dict | None, jacobian: bool = True):
+    def _linearize(self, pose: Pose, frame: FrameData, tips: dict | None, jacobian: bool = True,
+                   tip_weight: float | None = None):
         """Residuals r and Jacobian J (r + J delta ~ r(theta + delta); None unless
         ``jacobian``), weights folded in, and the energy's parts for the result: the mean
         capped data distance, the share of skin off the hand, each point's distance."""
         kin = self.model.forward(pose)
-        blocks, stats = self._blocks(pose, kin, frame, tips)
+        blocks, stats = self._blocks(pose, kin, frame, tips, tip_weight)
         J = None
         if jacobian:
             W, V = self.twists(pose, kin)
@@ -439,11 +441,13 @@ class PoseRefiner:
         return out
 
     def refine(self, pose: Pose, frame: FrameData, ref: Pose | None = None,
-               tips: dict | None = None, iterations: int | None = None) -> RefineResult:
+               tips: dict | None = None, iterations: int | None = None,
+               tip_weight: float | None = None) -> RefineResult:
         """Levenberg-Marquardt from ``pose`` toward the minimum of E (module doc).
 
         ``ref`` is the prior's pose (default: the start), ``tips`` the detected fingertips
-        {finger: (3,) | None} to hold the model's tips to.
+        {finger: (3,) | None} to hold the model's tips to, with ``tip_weight`` (default
+        RefineConfig.tip_weight).
         """
         cfg = self.cfg
         ref = pose if ref is None else ref
@@ -451,7 +455,7 @@ class PoseRefiner:
         lam = cfg.damping
         cur = pose
         n_it = iterations if iterations is not None else cfg.iterations
-        r, J, stats = self._linearize(cur, frame, tips, jacobian=n_it > 0)
+        r, J, stats = self._linearize(cur, frame, tips, jacobian=n_it > 0, tip_weight=tip_weight)
         pr = self._prior(cur, ref) * wp
         energy = float(r @ r + pr @ pr)
         best = (energy, cur, stats)
@@ -467,7 +471,7 @@ class PoseRefiner:
             # lead on; the damping follows, and the best pose seen is the answer
             cur = self._step(cur, delta)
             last = it == n_it - 1 or np.abs(delta).max() < cfg.converged
-            r, J, stats = self._linearize(cur, frame, tips, jacobian=not last)
+            r, J, stats = self._linearize(cur, frame, tips, jacobian=not last, tip_weight=tip_weight)
             pr = self._prior(cur, ref) * wp
             en = float(r @ r + pr @ pr)
             lam = max(lam * 0.3, 1e-6) if en < energy else lam * 4.0
