@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Screenshot of the app playing (``docs/app.png``): the synthetic hand, in headless Chromium.
 
-Starts ``python -m app --source synthetic`` on a free port, opens it with Playwright and
-Debian's ``/usr/bin/chromium`` (no browser download), enables sound, waits for a few notes and
-shoots the page a moment after one, while its oscillator glows and the water ripples.
+Starts ``python -m app --source synthetic`` on a free port, opens it with Playwright and the
+system's Chromium (:func:`app.browser.find_chromium`; no browser download), enables sound, waits
+for a few notes and shoots the page a moment after one, while its oscillator glows and the water
+ripples.
 
 Usage: python scripts/make_app_screenshot.py [--out docs/app.png] [--notes 4]
 """
@@ -21,8 +22,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync"]
+sys.path.insert(0, str(ROOT))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,6 +32,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--burst", type=int, default=1, help="several shots, 0.25 s apart (out_K.png)")
     args = parser.parse_args(argv)
     from playwright.sync_api import sync_playwright
+
+    from app.browser import BrowserNotFound, find_chromium, launch
+
+    try:
+        chromium = find_chromium()
+    except BrowserNotFound as e:
+        sys.exit(f"make_app_screenshot: error: {e}")
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -47,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
                 sys.exit(f"the app exited: {log.read_text()}")
             time.sleep(0.2)
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=ARGS)
+            browser = launch(p, chromium)
             page = browser.new_page(viewport={"width": 1400, "height": 820})
             page.goto(f"http://127.0.0.1:{port}")
             page.wait_for_selector("#wo-sound-btn", timeout=60_000)

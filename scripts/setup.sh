@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Set up everything the project needs, idempotently:
 #   1. the Debian packages listed in scripts/apt-packages.txt (with the test extras, also
-#      scripts/apt-packages-test.txt, whose failure is only a warning);
+#      scripts/apt-packages-test.txt unless a Chromium is already there; a failure is
+#      only a warning);
 #   2. a virtualenv at .venv with the project installed editable (pip install -e).
 # Usage: scripts/setup.sh [EXTRAS]     e.g. scripts/setup.sh test  ->  pip install -e ".[test]"
 # A second run with nothing changed takes about a second (stamp file .venv/.setup-stamp).
@@ -52,29 +53,48 @@ _setup_main() {
 
     # ---- 1b. test-only system packages (scripts/apt-packages-test.txt) ---------
     # The browser of the end-to-end test. Not needed to run the app, so a failure to install
-    # them is a warning (that test then skips), never a stop.
-    if [[ ",$extras," == *",test,"* && -f scripts/apt-packages-test.txt ]] && command -v dpkg-query >/dev/null 2>&1; then
-        local -a test_missing=()
-        while IFS= read -r line || [[ -n "$line" ]]; do
-            line="${line%%#*}"
-            line="${line//[[:space:]]/}"
-            if [[ -n "$line" ]] && ! dpkg-query -W -f='${Status}' "$line" 2>/dev/null | grep -q "install ok installed"; then
-                test_missing+=("$line")
-            fi
-        done <scripts/apt-packages-test.txt
-        if ((${#test_missing[@]} > 0)); then
-            local sudo_cmd=()
-            [[ "$(id -u)" != 0 ]] && sudo_cmd=(sudo -n)
-            if [[ "$(id -u)" == 0 ]] || { command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null; }; then
-                _say "installing test packages: ${test_missing[*]}"
-                if ! { "${sudo_cmd[@]}" apt-get update -qq >&2 &&
-                       "${sudo_cmd[@]}" env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${test_missing[@]}" >&2; }; then
-                    _say "could not install ${test_missing[*]}; the browser test will be skipped"
+    # it is a warning, never a stop: the browser test then skips, except in CI (.ci/run sets
+    # APP_BROWSER_TEST_REQUIRED), where it fails. A Chromium already present anywhere
+    # app/browser.py looks ($CHROMIUM, the usual paths, PATH) is used as it is.
+    if [[ ",$extras," == *",test,"* && -f scripts/apt-packages-test.txt ]]; then
+        local browser=""
+        if [[ -n "${CHROMIUM:-}" ]]; then
+            browser="$CHROMIUM"
+        else
+            local cand
+            for cand in /usr/bin/chromium /usr/bin/chromium-browser /snap/bin/chromium \
+                        /usr/bin/google-chrome /usr/bin/google-chrome-stable; do
+                [[ -x "$cand" ]] && { browser="$cand"; break; }
+            done
+            [[ -z "$browser" ]] && browser="$(command -v chromium chromium-browser google-chrome 2>/dev/null | head -n1 || true)"
+        fi
+        if [[ -n "$browser" ]]; then
+            _say "browser for the end-to-end test: $browser"
+        elif command -v dpkg-query >/dev/null 2>&1; then
+            local -a test_missing=()
+            while IFS= read -r line || [[ -n "$line" ]]; do
+                line="${line%%#*}"
+                line="${line//[[:space:]]/}"
+                if [[ -n "$line" ]] && ! dpkg-query -W -f='${Status}' "$line" 2>/dev/null | grep -q "install ok installed"; then
+                    test_missing+=("$line")
                 fi
-            else
-                _say "missing test packages (the browser test will be skipped). To install them run:"
-                echo "sudo apt-get install -y ${test_missing[*]}" >&2
+            done <scripts/apt-packages-test.txt
+            if ((${#test_missing[@]} > 0)); then
+                local sudo_cmd=()
+                [[ "$(id -u)" != 0 ]] && sudo_cmd=(sudo -n)
+                if [[ "$(id -u)" == 0 ]] || { command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null; }; then
+                    _say "installing test packages: ${test_missing[*]}"
+                    if ! { "${sudo_cmd[@]}" apt-get update -qq >&2 &&
+                           "${sudo_cmd[@]}" env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${test_missing[@]}" >&2; }; then
+                        _say "could not install ${test_missing[*]}; the browser test will skip (and fail in CI); or set CHROMIUM=/path/to/chromium"
+                    fi
+                else
+                    _say "missing test packages (the browser test will skip, and fail in CI; or set CHROMIUM=/path/to/chromium). To install them run:"
+                    echo "sudo apt-get install -y ${test_missing[*]}" >&2
+                fi
             fi
+        else
+            _say "no Chromium found: the browser test will skip (and fail in CI); set CHROMIUM=/path/to/chromium"
         fi
     fi
 

@@ -1,8 +1,10 @@
 """End to end: ``python -m app --source synthetic`` driven in headless Chromium (Playwright).
 
-Uses Debian's ``chromium`` (``/usr/bin/chromium``, installed by ``scripts/setup.sh test``) with
-Playwright's Python package; no browser is downloaded. Set ``APP_SCREENSHOT=path.png`` to keep
-the screenshot (``docs/app.png`` is made this way).
+Uses the system's Chromium (:func:`app.browser.find_chromium`: ``$CHROMIUM``, else Debian's
+``chromium``, Ubuntu's ``chromium-browser`` or snap, Google Chrome; ``scripts/setup.sh test``
+installs Debian's) with Playwright's Python package; no browser is downloaded. Without a browser
+the test skips, unless ``$APP_BROWSER_TEST_REQUIRED`` is set (``.ci/run`` sets it): then it
+fails. Set ``APP_SCREENSHOT=path.png`` to keep the screenshot.
 """
 
 import os
@@ -16,12 +18,24 @@ from pathlib import Path
 
 import pytest
 
+from app.browser import CHROMIUM_ARGS, BrowserNotFound, browser_required, find_chromium
+
 from .conftest import ROOT
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 "--autoplay-policy=user-gesture-required"]
+#: as a user's browser: audio only after a click (the sound button's)
+TEST_ARGS = [*CHROMIUM_ARGS, "--autoplay-policy=user-gesture-required"]
+
+
+def chromium_or_skip() -> Path:
+    """The browser to drive; without one the test skips, or fails where it is required."""
+    try:
+        path = find_chromium()
+        import playwright.sync_api  # noqa: F401 - the driver, from the test extras
+    except (BrowserNotFound, ImportError) as e:
+        if browser_required():
+            pytest.fail(f"the browser test is required here but cannot run: {e}")
+        pytest.skip(str(e))
+    return path
 
 
 def free_port() -> int:
@@ -49,8 +63,7 @@ def int_attr(page, selector: str, name: str) -> int:
 
 @pytest.mark.slow
 def test_app_plays_in_the_browser(tmp_path):
-    if not CHROMIUM.exists():
-        pytest.skip("/usr/bin/chromium is absent (scripts/setup.sh test installs it on Debian)")
+    chromium = chromium_or_skip()
     from playwright.sync_api import sync_playwright
 
     port = free_port()
@@ -66,7 +79,7 @@ def test_app_plays_in_the_browser(tmp_path):
                          60, "the app to serve", proc)
         assert url == f"http://127.0.0.1:{port}"
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+            browser = p.chromium.launch(executable_path=str(chromium), args=TEST_ARGS)
             page = browser.new_page(viewport={"width": 1400, "height": 850})
             page.goto(url)
             page.wait_for_selector("#wo-sound-btn", timeout=60_000)
@@ -110,3 +123,47 @@ def test_app_plays_in_the_browser(tmp_path):
             proc.kill()
             proc.wait()
     assert proc.returncode == 0, log_path.read_text()
+
+
+# --------------------------------------------------------------------------- finding the browser
+
+def fake_browser(path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("#!/bin/sh\n")
+    path.chmod(0o755)
+    return path
+
+
+def test_chromium_is_found_by_variable_path_or_name(tmp_path):
+    mine = fake_browser(tmp_path / "opt" / "my-chromium")
+    assert find_chromium({"CHROMIUM": str(mine), "PATH": ""}) == mine
+    with pytest.raises(BrowserNotFound, match=r"CHROMIUM=.*nope: not an executable file"):
+        find_chromium({"CHROMIUM": str(tmp_path / "nope"), "PATH": ""})
+    snap = fake_browser(tmp_path / "snap" / "bin" / "chromium")
+    assert find_chromium({"PATH": ""}, paths=(str(tmp_path / "none"), str(snap))) == snap
+    ubuntu = fake_browser(tmp_path / "bin" / "chromium-browser")        # Ubuntu's name, on PATH
+    assert find_chromium({"PATH": str(tmp_path / "bin")}, paths=()) == ubuntu
+    with pytest.raises(BrowserNotFound, match="no Chromium found .* set CHROMIUM="):
+        find_chromium({"PATH": str(tmp_path / "empty")}, paths=(str(tmp_path / "none"),))
+
+
+def _run_browser_test(env_extra: dict) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k != "APP_BROWSER_TEST_REQUIRED"}
+    env.update({"CHROMIUM": "/nonexistent/chromium", **env_extra})
+    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                           "tests/test_app_browser.py", "-k", "test_app_plays_in_the_browser"],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+
+
+def test_without_a_browser_the_end_to_end_test_skips_but_fails_where_required():
+    skipped = _run_browser_test({})
+    assert skipped.returncode == 0 and "1 skipped" in skipped.stdout, skipped.stdout
+    failed = _run_browser_test({"APP_BROWSER_TEST_REQUIRED": "1"})
+    assert failed.returncode == 1 and "1 failed" in failed.stdout, failed.stdout
+    assert "required here but cannot run: CHROMIUM=/nonexistent/chromium" in failed.stdout
+
+
+def test_ci_requires_the_browser_test():
+    lines = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()]
+    assert "export APP_BROWSER_TEST_REQUIRED=1" in lines
+    assert lines.index("export APP_BROWSER_TEST_REQUIRED=1") < lines.index("exec ./test.sh")
