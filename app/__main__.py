@@ -79,20 +79,58 @@ def _setup_logging(verbose: bool) -> None:
     log.propagate = False
 
 
+class _Signals:
+    """SIGINT (Ctrl-C) and SIGTERM: before the page runs they interrupt start-up; while it runs
+    they ask it to stop; while stopping, the recording is being finished, so they wait."""
+
+    def __init__(self) -> None:
+        self.ui = None
+        self.stopping = False
+        self.received: int | None = None
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handle)
+
+    def _handle(self, signum, _frame) -> None:
+        self.received = signum
+        if self.stopping:
+            logging.getLogger("app").warning("still stopping (finishing the recording); please wait")
+        elif self.ui is None:
+            raise KeyboardInterrupt
+        else:
+            self.stopping = True
+            self.ui.close()
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the app; its exit status (0, 2 on an error, 130 / 143 when interrupted at start)."""
     args = parse_args(argv)
     _setup_logging(args.verbose)
+    signals = _Signals()
+    try:
+        return _run(args, signals)
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 128 + (signals.received or signal.SIGINT)
+
+
+def _run(args: argparse.Namespace, signals: _Signals) -> int:
     log = logging.getLogger("app")
 
     from .config import AppConfig
     from .recorder import check_record_folder
+    from .serve import ServeError, check_serve
     from .sources import SourceError, open_source
 
     config = AppConfig()
     try:
         if args.record:
             check_record_folder(args.record)
+        # the address first: a bad host fails at once, before any camera search
+        address = check_serve(args.host, args.port, config.ui.port_tries, config.ui.resolve_timeout_s)
         source = open_source(args.source, loop=args.loop, hand=args.hand, config=config.sources)
+    except ServeError as e:
+        print(f"{PROG}: error: cannot serve the page: {e}", file=sys.stderr)
+        return 2
     except (SourceError, ValueError) as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
@@ -106,6 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         local = LocalSound(load_samples(), config.sound, enabled=not args.no_local_sound)
     except (OSError, ValueError) as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
+        source.close()
         return 2
 
     choices = {"camera": "camera", "demo recording": "demo", "synthetic hand": "synthetic"}
@@ -119,25 +158,28 @@ def main(argv: list[str] | None = None) -> int:
     try:
         import viser
 
-        server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
+        server = viser.ViserServer(host=args.host, port=address.port, verbose=False)
     except Exception as e:  # noqa: BLE001 - any bind failure is one line
-        print(f"{PROG}: error: cannot serve on {args.host}:{args.port} ({e})", file=sys.stderr)
+        print(f"{PROG}: error: cannot serve the page on {args.host}:{address.port} ({e})", file=sys.stderr)
         source.close()
         return 2
-    port = server.get_port()
-    if port != args.port:
-        log.warning("port %d is in use; serving on port %d instead", args.port, port)
-    instrument.start(source)
-    ui = InstrumentUI(server, instrument, config, choices, initial, wavs, loop=args.loop)
-    shown = "127.0.0.1" if args.host in ("0.0.0.0", "") else args.host
-    log.info("open http://%s:%d in a browser (Ctrl-C to stop)", shown, port)
-    signal.signal(signal.SIGTERM, lambda *_: ui.close())
+    ui = None
     try:
+        port = server.get_port()
+        if port != args.port:
+            log.warning("port %d is in use; serving on port %d instead", args.port, port)
+        instrument.start(source)
+        ui = InstrumentUI(server, instrument, config, choices, initial, wavs, loop=args.loop)
+        signals.ui = ui
+        urls = address.urls if port == address.port else [u.rsplit(":", 1)[0] + f":{port}" for u in address.urls]
+        log.info("open %s in a browser (Ctrl-C to stop)", urls[0])
+        if len(urls) > 1:
+            log.info("reachable from other machines at %s", ", ".join(urls[1:]))
         ui.run()
-    except KeyboardInterrupt:
-        pass
     finally:
-        ui.close()
+        signals.stopping = True
+        if ui is not None:
+            ui.close()
         instrument.stop()
         server.stop()
         log.info("stopped")

@@ -139,6 +139,10 @@ class UIConfig:
     max_points: int = 2500
     #: the browser feed keeps the last notes for late pollers
     feed_length: int = 16
+    #: a port in use moves the page to the next free one, at most this many ports on
+    port_tries: int = 20
+    #: the host name given with --host must resolve within this (s)
+    resolve_timeout_s: float = 3.0
 
 
 @dataclass(frozen=True)

@@ -18,17 +18,15 @@ from __future__ import annotations
 
 import logging
 import os
-import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
-
 import cv2
 import numpy as np
 
 from tracker.camera import Intrinsics
 from tracker.model import Pose
 
+from .bounded import bounded
 from .config import SourceConfig
 
 log = logging.getLogger("app")
@@ -203,27 +201,6 @@ class SyntheticSource(Source):
 
 # --------------------------------------------------------------------------- OAK-D camera
 
-def _bounded(fn: Callable, timeout: float, what: str):
-    """Run ``fn()`` in a daemon thread; its result, or SourceError after ``timeout`` seconds."""
-    box: dict = {}
-
-    def target():
-        try:
-            box["value"] = fn()
-        except BaseException as e:  # noqa: BLE001 - reported to the caller below
-            box["error"] = e
-
-    th = threading.Thread(target=target, name=what, daemon=True)
-    th.start()
-    th.join(timeout)
-    if th.is_alive():
-        raise SourceError(f"{what} did not finish within {timeout:g} s")
-    if "error" in box:
-        e = box["error"]
-        raise SourceError(f"{what} failed: {type(e).__name__}: {' '.join(str(e).split())[:200]}")
-    return box.get("value")
-
-
 def search_cameras(timeout: float = 3.0) -> tuple[list, str]:
     """depthai DeviceInfo of every attached OAK device, found within ``timeout`` seconds, and
     why there is none when the list is empty (depthai missing, the search failed or timed out)."""
@@ -235,7 +212,7 @@ def search_cameras(timeout: float = 3.0) -> tuple[list, str]:
         return list(dai.Device.getAllAvailableDevices())
 
     try:
-        devices = _bounded(search, timeout, "the device search")
+        devices = bounded(search, timeout, "the device search", SourceError)
     except SourceError as e:
         return [], str(e)
     return devices, "" if devices else "no device attached"
@@ -279,8 +256,8 @@ class CameraSource(Source):
             pipeline.start()
             return device, pipeline, queue
 
-        self._device, self._pipeline, self._queue = _bounded(
-            start, config.camera_connect_s, "starting the OAK-D depth pipeline")
+        self._device, self._pipeline, self._queue = bounded(
+            start, config.camera_connect_s, "starting the OAK-D depth pipeline", SourceError)
         self._calib = self._device.readCalibration()
         self._dai = dai
         self._K_raw: Intrinsics | None = None

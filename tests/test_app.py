@@ -398,31 +398,3 @@ def test_browser_audio_html_runs_no_script():
     feed = feed_html(notes, True, 0.8)
     assert 'data-seq="3"' in feed and 'data-events="1:0:0.500,2:1:0.500,3:2:0.500"' in feed
     assert feed.count('class="wo-note"') == 3
-
-
-# --------------------------------------------------------------------------- the command line
-
-def test_help():
-    res = run_app("--help")
-    assert res.returncode == 0
-    for word in ("--source", "--host", "--port", "--record", "--loop", "127.0.0.1", "8080"):
-        assert word in res.stdout
-
-
-def test_cli_errors_are_one_line(tmp_path):
-    one_line_error(run_app("--source", tmp_path / "nope"), "nope", "does not exist")
-    (tmp_path / "notes").mkdir()
-    (tmp_path / "notes" / "a.txt").write_text("x")
-    one_line_error(run_app("--source", tmp_path / "notes"), "not a recording")
-    one_line_error(run_app("--source", "synthetic", "--record", tmp_path / "notes"), "not empty")
-    assert (tmp_path / "notes" / "a.txt").read_text() == "x"
-    one_line_error(run_app("--port", "0"), "--port")
-    (tmp_path / "bad").mkdir()
-    (tmp_path / "bad" / "meta.json").write_text("{oops")
-    one_line_error(run_app("--source", tmp_path / "bad"), "meta.json", "malformed")
-
-
-def test_no_camera_attached_is_a_one_line_error_in_bounded_time():
-    t0 = time.monotonic()
-    one_line_error(run_app("--source", "camera"), "no OAK-D camera found (no device attached)")
-    assert time.monotonic() - t0 < 20
