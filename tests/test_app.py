@@ -156,12 +156,23 @@ def test_local_sound_mixes_notes_in_the_callback(monkeypatch):
 
 # --------------------------------------------------------------------------- sources
 
-def test_no_camera_search_is_bounded(monkeypatch):
+def no_camera(monkeypatch):
+    """depthai's device search reports nothing attached, as on a machine without an OAK-D (the
+    tests below then mean the same with one attached)."""
+    import depthai as dai
+
+    monkeypatch.setattr(dai.Device, "getAllAvailableDevices", staticmethod(lambda: []))
+
+
+def test_the_camera_search_is_bounded(monkeypatch):
     import depthai as dai
 
     t0 = time.monotonic()
-    assert find_cameras(3.0) == []                  # nothing attached here
+    assert isinstance(find_cameras(3.0), list)      # whatever is attached here
     assert time.monotonic() - t0 < 3.5
+    no_camera(monkeypatch)
+    with pytest.raises(SourceError, match=r"no OAK-D camera found \(no device attached\)"):
+        open_source("camera")
 
     def hang():
         time.sleep(30)
@@ -174,7 +185,8 @@ def test_no_camera_search_is_bounded(monkeypatch):
         open_source("camera", config=SourceConfig(camera_search_s=0.5))
 
 
-def test_default_source_falls_back_to_the_demo_recording():
+def test_default_source_falls_back_to_the_demo_recording(monkeypatch):
+    no_camera(monkeypatch)
     t0 = time.monotonic()
     src = open_source(None, config=SourceConfig(camera_search_s=1.0))
     assert time.monotonic() - t0 < 5
@@ -291,14 +303,26 @@ def wait_for(cond, timeout=20.0):
 
 def test_a_recording_that_ends_stops_cleanly(tmp_path):
     rec = write_recording(tmp_path / "r", n=6)
-    inst = Instrument(AppConfig(), lambda spec: RecordingSource(spec, loop=False),
-                      tracker_factory=lambda K, hand: FakeTracker(K, hand))
+    opened, trackers = [], []
+
+    def opener(spec):
+        opened.append(spec)
+        return RecordingSource(spec, loop=False)
+
+    def factory(K, hand):
+        trackers.append(FakeTracker(K, hand))
+        return trackers[-1]
+
+    inst = Instrument(AppConfig(), opener, tracker_factory=factory)
     inst.start(RecordingSource(rec, loop=False))
     assert wait_for(lambda: inst.snapshot().status.startswith("ended"))
     assert inst.snapshot().frames == 6 and inst._thread.is_alive()
-    inst.request_source(str(rec))                   # choosing it again plays it again
-    assert wait_for(lambda: inst.snapshot().frames == 6 and inst.snapshot().status == "playing"
-                    or inst.snapshot().status.startswith("ended"))
+    assert [t.frames for t in trackers] == [6]
+    inst.request_source(str(rec))                   # choosing it again plays it again ...
+    assert wait_for(lambda: len(trackers) == 2 and trackers[1].frames == 6
+                    and inst.snapshot().status.startswith("ended"))
+    assert opened == [str(rec)]                     # ... from its first frame, every frame once
+    assert inst.snapshot().frames == 6 and [t.frames for t in trackers] == [6, 6]
     inst.stop()
     assert not inst._thread.is_alive()
 
