@@ -123,8 +123,42 @@ class SourceConfig:
     #: depth size requested from the OAK-D (aligned to its colour camera)
     camera_size: tuple[int, int] = (640, 400)
     camera_fps: float = 30.0
+    #: the device's depth queue holds this many frames (not blocking: beyond it the oldest are
+    #: dropped, and counted); each read takes them all, tracks the newest, records every one
+    camera_queue: int = 8
+    #: no frame for this long (s) is a failure of the camera (unplugged?)
+    camera_frame_timeout_s: float = 2.0
     #: the synthetic hand's frame rate (virtual time per frame)
     synthetic_fps: float = 30.0
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """``--record`` (:mod:`app.recorder`)."""
+
+    #: frames waiting for the writer thread (about a second of camera frames); a frame that
+    #: finds the queue full is dropped and counted
+    queue_frames: int = 32
+    #: meta.json (with the drop count) is rewritten this often while recording (s)
+    meta_every_s: float = 1.0
+    #: stopping waits this long for the queued frames to be written (s)
+    close_timeout_s: float = 30.0
+
+
+@dataclass(frozen=True)
+class PlayerConfig:
+    """The playing thread (:mod:`app.instrument`): what it does when something fails."""
+
+    #: this many failed frames in a row (reading, tracking or recognizing) give up: a failing
+    #: tracker is rebuilt once, then the source is replaced by the next fallback
+    max_failures_in_a_row: int = 5
+    #: pause after a failed frame (s), so that a source failing at once does not spin
+    failure_pause_s: float = 0.1
+    #: the sources tried, in order, when one keeps failing (never one that failed already
+    #: since the user last chose a source)
+    fallback_sources: tuple[str, ...] = ("demo", "synthetic")
+    #: messages kept for the page (the newest are shown)
+    messages_kept: int = 50
 
 
 @dataclass(frozen=True)
@@ -139,6 +173,8 @@ class UIConfig:
     max_points: int = 2500
     #: the browser feed keeps the last notes for late pollers
     feed_length: int = 16
+    #: the newest messages (failures, source changes, the recording) shown under the status
+    messages_shown: int = 5
     #: a port in use moves the page to the next free one, at most this many ports on
     port_tries: int = 20
     #: the host name given with --host must resolve within this (s)
@@ -153,4 +189,6 @@ class AppConfig:
     water: WaterConfig = field(default_factory=WaterConfig)
     sound: SoundConfig = field(default_factory=SoundConfig)
     sources: SourceConfig = field(default_factory=SourceConfig)
+    record: RecordConfig = field(default_factory=RecordConfig)
+    player: PlayerConfig = field(default_factory=PlayerConfig)
     ui: UIConfig = field(default_factory=UIConfig)

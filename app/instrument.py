@@ -1,10 +1,18 @@
 """The instrument's engine: source -> tracker -> gesture recognizer -> notes, in one thread.
 
-:class:`Instrument` owns the playing thread. Each frame of the current source is tracked, the
-recognizer turns the fitted hand into notes, and each note is played here (sounddevice), queued
-for the water surface, and appended to the note feed the browsers play. The UI reads a
-:class:`Snapshot` of the latest frame and steps the water at its own rate; changing the source
-is a request the playing thread carries out (OpenGL contexts and the camera stay in it).
+:class:`Instrument` owns the playing thread. Each frame of the current source is handed to the
+recorder (``--record``), tracked, and the recognizer turns the fitted hand into notes; each note
+is played here (sounddevice), queued for the water surface, and appended to the note feed the
+browsers play. The UI reads a :class:`Snapshot` of the latest frame and the
+:class:`~app.messages.MessageLog`, and steps the water at its own rate; changing the source is a
+request the playing thread carries out (OpenGL contexts and the camera stay in it).
+
+Nothing fails silently. Opening a source, building its tracker, reading, tracking and
+recognizing a frame are each guarded: a failure is a one-line message (page and log) and the
+status says so. A failed frame is skipped; ``max_failures_in_a_row`` failures rebuild a failing
+tracker once, then give the source up for the next of ``fallback_sources`` that has not failed
+since the user last chose one. A source or tracker that cannot be opened keeps the previous
+source playing. Should anything else escape, the thread reports it and carries on the same way.
 
 Non-realtime sources (recordings, the synthetic hand) are paced at their frame times; when
 tracking is slower than that, they play slower rather than skip frames.
@@ -24,8 +32,9 @@ import numpy as np
 from .browser_audio import LoggedNote
 from .config import AppConfig
 from .gestures import GestureRecognizer, Note, observe
-from .recorder import FrameRecorder
-from .sources import Source, SourceError
+from .messages import MessageLog, one_line
+from .recorder import Recorder
+from .sources import Source
 from .water import WaterSurface
 
 log = logging.getLogger("app")
@@ -55,6 +64,16 @@ class Snapshot:
     timing_ms: dict = field(default_factory=dict)
     fps: float = 0.0
     t: float = 0.0
+    dropped: int = 0                # frames the source lost (camera queue)
+
+
+def _close(obj) -> None:
+    close = getattr(obj, "close", None)
+    if close is not None:
+        try:
+            close()
+        except Exception as e:  # noqa: BLE001 - closing must not stop the instrument
+            log.debug("closing %s: %s", type(obj).__name__, one_line(e))
 
 
 class Instrument:
@@ -76,7 +95,8 @@ class Instrument:
         self._open_source = open_source
         self._factory = tracker_factory
         self.local_sound = local_sound
-        self.recorder = FrameRecorder(record) if record else None
+        self.log = MessageLog(config.player.messages_kept)
+        self.recorder = Recorder(record, config.record, self.log.report) if record else None
         self.sound_on = True
         self.volume = config.sound.volume
         self.sensitivity = config.gestures.sensitivity
@@ -87,27 +107,38 @@ class Instrument:
         self._lock = threading.Lock()
         self._strikes: list[tuple[int, float]] = []
         self._snapshot = Snapshot()
-        self._pending: str | Source | None = None
+        self._request: tuple[str | Source, bool] | None = None     # (source or spec, by the user)
         self._source: Source | None = None
+        self._spec: str | None = None
         self._tracker = None
+        self._tracker_K = None
         self._recognizer: GestureRecognizer | None = None
         self._ended = False
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._frame_walls: deque[float] = deque(maxlen=30)
-        self._errors = 0
+        self.errors = 0                 # every failure so far
+        self._failures = 0              # failed frames in a row
+        self._rebuilt = False           # the tracker was rebuilt since the last good frame
+        self._failed_specs: set[str] = set()
         self._pace: tuple[float, float] | None = None
 
     # ---- control (any thread)
     def start(self, source: Source) -> None:
         """Start playing ``source`` in the playing thread."""
-        self._pending = source
+        self._request = (source, True)
         self._thread = threading.Thread(target=self._run, name="instrument", daemon=True)
         self._thread.start()
 
     def request_source(self, spec: str) -> None:
         """Switch to the source ``spec`` (``camera``, ``synthetic``, ``demo`` or a path)."""
-        self._pending = spec
+        with self._lock:
+            self._request = (spec, True)
+
+    @property
+    def running(self) -> bool:
+        """Whether the playing thread is alive."""
+        return self._thread is not None and self._thread.is_alive()
 
     def set_sensitivity(self, value: float) -> None:
         self.sensitivity = float(value)
@@ -145,8 +176,8 @@ class Instrument:
         self.water.step(dt)
 
     def stop(self, timeout: float = 5.0) -> None:
-        """Stop playing; the source and tracker are closed by the playing thread (their OpenGL
-        contexts belong to it)."""
+        """Stop playing, then finish the recording (every frame queued is written); the source
+        and tracker are closed by the playing thread (their OpenGL contexts belong to it)."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout)
@@ -160,40 +191,176 @@ class Instrument:
     # ---- the playing thread
     def _set(self, **kw) -> None:
         with self._lock:
-            snap = Snapshot(**{**self._snapshot.__dict__, **kw})
-            self._snapshot = snap
+            self._snapshot = Snapshot(**{**self._snapshot.__dict__, **kw})
+
+    def _report(self, level: str, text: str, status: str | None = None) -> None:
+        self.log.report(level, text)
+        self._set(status=status or text)
+
+    def _drop_tracker(self) -> None:
+        _close(self._tracker)
+        self._tracker = self._tracker_K = self._recognizer = None
 
     def _close_source(self) -> None:
-        for obj in (self._tracker, self._source):
-            close = getattr(obj, "close", None)
-            if close is not None:
-                try:
-                    close()
-                except Exception as e:  # noqa: BLE001 - closing must not stop the instrument
-                    log.debug("closing %s: %s: %s", type(obj).__name__, type(e).__name__, e)
-        self._tracker = self._source = None
+        self._drop_tracker()
+        _close(self._source)
+        self._source = None
 
-    def _switch(self) -> None:
-        spec, self._pending = self._pending, None
+    def _run(self) -> None:
         try:
-            source = spec if isinstance(spec, Source) else self._open_source(spec)
-        except SourceError as e:
-            log.warning("%s", e)
-            self._set(status=f"could not open {spec}: {e}" + (" (still playing the previous source)"
-                                                                if self._source else ""))
+            while not self._stop.is_set():
+                try:
+                    self._step()
+                except Exception as e:  # noqa: BLE001 - the last guard: shown, never silent
+                    self.errors += 1
+                    log.debug("the playing thread failed", exc_info=True)
+                    self._give_up(f"the playing thread failed ({one_line(e)})")
+        finally:
+            self._close_source()
+
+    def _take_request(self):
+        with self._lock:
+            request, self._request = self._request, None
+        return request
+
+    def _step(self) -> None:
+        request = self._take_request()
+        if request is not None:
+            self._switch(*request)
+        src = self._source
+        if src is None or self._ended:
+            self._stop.wait(0.05)
             return
+        try:
+            frame = src.read()
+        except Exception as e:  # noqa: BLE001 - SourceError, or a device's own error
+            self._frame_failed(f"reading {src.name} failed", e, tracker_fault=False)
+            return
+        if frame is None:
+            self._ended = True
+            self._report("info", f"{src.name} ended; choose a source to play again",
+                         status="ended (the recording is over; --loop plays it again)")
+            return
+        if self.recorder is not None:
+            self.recorder.add(src, frame)       # before tracking: every frame delivered is kept
+        if not src.realtime:
+            self._wait_for(frame.t)
+        try:
+            if self._tracker is None or src.intrinsics != self._tracker_K:   # a new frame size
+                self._drop_tracker()
+                self._build_tracker(src)
+            state = self._tracker.update(frame.depth_mm, t=frame.t)
+        except Exception as e:  # noqa: BLE001 - one bad frame must not stop the instrument
+            self._frame_failed(f"tracking frame {frame.index} of {src.name} failed", e)
+            return
+        try:
+            notes = self._recognizer.update(observe(frame.t, state, self.config.gestures.tip_source))
+        except Exception as e:  # noqa: BLE001 - its state may be broken: a fresh one
+            self._recognizer = self._new_recognizer(self._tracker)
+            self._frame_failed(f"recognizing gestures in frame {frame.index} failed", e)
+            return
+        self._failures, self._rebuilt = 0, False
+        for note in notes:
+            self._emit(note)
+        self._show_frame(src, frame, state)
+
+    def _show_frame(self, src: Source, frame, state) -> None:
+        now = time.monotonic()
+        self._frame_walls.append(now)
+        w = self._frame_walls
+        fps = (len(w) - 1) / (w[-1] - w[0]) if len(w) > 1 and w[-1] > w[0] else 0.0
+        self._set(frames=self._snapshot.frames + 1, hand_found=bool(state.hand_found),
+                  pose=state.pose if state.hand_found else None,
+                  points=getattr(state, "points", None), timing_ms=dict(state.timing_ms),
+                  fps=fps, t=frame.t, status="playing", dropped=src.dropped)
+
+    # ---- failures
+    def _frame_failed(self, what: str, e: Exception, tracker_fault: bool = True) -> None:
+        """One failed frame: shown; after too many in a row, the tracker or source is replaced."""
+        self.errors += 1
+        self._failures += 1
+        text = f"{what}: {one_line(e)}"
+        self._report("warning", text, status=f"error: {text}")
+        if self._failures < self.config.player.max_failures_in_a_row:
+            self._stop.wait(self.config.player.failure_pause_s)
+        elif tracker_fault and not self._rebuilt:
+            self._failures, self._rebuilt = 0, True
+            self.log.report("warning", f"{self._failures_text()}: restarting the tracker")
+            self._drop_tracker()
+            try:
+                self._build_tracker(self._source)
+            except Exception as e2:  # noqa: BLE001 - cannot even rebuild: give the source up
+                self._give_up(f"its tracker cannot be rebuilt ({one_line(e2)})")
+        else:
+            self._give_up(f"{self._failures_text()} ({text})")
+
+    def _failures_text(self) -> str:
+        return f"{self.config.player.max_failures_in_a_row} failed frames in a row"
+
+    def _give_up(self, reason: str) -> None:
+        """Close the current source and play the next fallback that has not failed yet."""
+        name = self._source.name if self._source is not None else (self._spec or "the source")
+        if self._spec is not None:
+            self._failed_specs.add(self._spec)
         self._close_source()
-        self._source = source
-        self._tracker = self._factory(source.intrinsics, source.hand)
-        self._recognizer = GestureRecognizer(self.config.gestures, self._tracker.model)
-        self._recognizer.set_sensitivity(self.sensitivity)
+        self._failures, self._rebuilt = 0, False
+        nxt = next((s for s in self.config.player.fallback_sources if s not in self._failed_specs), None)
+        if nxt is None:
+            self._ended = True
+            self._report("error", f"stopped {name}: {reason}; no other source works, choose one",
+                         status=f"stopped: {reason}")
+        else:
+            self.log.report("warning", f"gave up {name}: {reason}; playing the {nxt} source instead")
+            with self._lock:
+                if self._request is None:        # a choice of the user's comes first
+                    self._request = (nxt, False)
+
+    def _switch(self, wanted: str | Source, by_user: bool) -> None:
+        if by_user:
+            self._failed_specs.clear()
+        spec = wanted.spec if isinstance(wanted, Source) else wanted
+        keep = " (still playing the previous source)" if self._source is not None else ""
+        try:
+            source = wanted if isinstance(wanted, Source) else self._open_source(wanted)
+        except Exception as e:  # noqa: BLE001 - SourceError, or anything a device raises
+            self._not_switched(spec, f"could not open {wanted}: {one_line(e)}", keep)
+            return
+        previous = (self._source, self._tracker, self._tracker_K, self._spec)
+        self._source, self._spec = source, spec or getattr(source, "spec", None)
+        try:
+            self._build_tracker(source)
+        except Exception as e:  # noqa: BLE001 - e.g. no OpenGL: the previous source plays on
+            _close(source)
+            self._source, self._tracker, self._tracker_K, self._spec = previous
+            self._not_switched(spec, f"could not start tracking {source.name}: {one_line(e)}", keep)
+            return
+        _close(previous[1])
+        _close(previous[0])
         self.water.set_hand(source.hand)
-        self._ended = False
-        self._pace = None
+        self._ended, self._pace, self._failures, self._rebuilt = False, None, 0, False
         self._frame_walls.clear()
-        log.info("playing %s", source.describe())
+        self.log.report("info", f"playing {source.describe()}")
         self._set(source=source.describe(), status="playing", hand_found=False, pose=None,
-                  points=None, model=self._tracker.model, frames=0)
+                  points=None, model=self._tracker.model, frames=0, dropped=0)
+
+    def _not_switched(self, spec: str | None, text: str, keep: str) -> None:
+        if keep:
+            self._report("warning", text + keep)
+            return
+        self.errors += 1
+        self._spec = spec
+        self._give_up(text)
+
+    def _new_recognizer(self, tracker) -> GestureRecognizer:
+        recognizer = GestureRecognizer(self.config.gestures, tracker.model)
+        recognizer.set_sensitivity(self.sensitivity)
+        return recognizer
+
+    def _build_tracker(self, source: Source) -> None:
+        """A tracker (and recognizer) for ``source``'s frames; raises what the factory raises."""
+        tracker = self._factory(source.intrinsics, source.hand)
+        self._tracker, self._tracker_K = tracker, source.intrinsics
+        self._recognizer = self._new_recognizer(tracker)
 
     def _wait_for(self, t: float) -> None:
         """Pace a non-realtime source: sleep until frame time ``t`` is due."""
@@ -205,68 +372,12 @@ class Instrument:
         if due > now:
             self._stop.wait(due - now)
 
-    def _run(self) -> None:
-        try:
-            self._play()
-        finally:
-            self._close_source()
-
-    def _play(self) -> None:
-        while not self._stop.is_set():
-            if self._pending is not None:
-                self._switch()
-            src = self._source
-            if src is None or self._ended:
-                self._stop.wait(0.05)
-                continue
-            try:
-                frame = src.read()
-            except SourceError as e:
-                log.warning("%s", e)
-                self._ended = True
-                self._set(status=f"stopped: {e}")
-                continue
-            if frame is None:
-                self._ended = True
-                log.info("%s ended; choose a source to play again", src.name)
-                self._set(status="ended (the recording is over; --loop plays it again)")
-                continue
-            if not src.realtime:
-                self._wait_for(frame.t)
-            if src.intrinsics != getattr(self._tracker, "K", src.intrinsics):   # camera resized
-                getattr(self._tracker, "close", lambda: None)()
-                self._tracker = self._factory(src.intrinsics, src.hand)
-            self._process(src, frame)
-
-    def _process(self, src: Source, frame) -> None:
-        try:
-            state = self._tracker.update(frame.depth_mm, t=frame.t)
-        except Exception as e:  # noqa: BLE001 - one bad frame must not stop the instrument
-            self._errors += 1
-            if self._errors <= 3 or self._errors % 100 == 0:
-                log.warning("tracking frame %d failed (%s: %s)", frame.index, type(e).__name__, e)
-            return
-        if self.recorder is not None:
-            try:
-                self.recorder.write(src, frame.depth_mm, frame.t)
-            except Exception as e:  # noqa: BLE001 - a full disk stops the recording, not the music
-                log.warning("recording stopped: %s", e)
-                self.recorder = None
-        notes = self._recognizer.update(observe(frame.t, state, self.config.gestures.tip_source))
-        for note in notes:
-            self._emit(note)
-        now = time.monotonic()
-        self._frame_walls.append(now)
-        w = self._frame_walls
-        fps = (len(w) - 1) / (w[-1] - w[0]) if len(w) > 1 and w[-1] > w[0] else 0.0
-        self._set(frames=self._snapshot.frames + 1, hand_found=bool(state.hand_found),
-                  pose=state.pose if state.hand_found else None,
-                  points=getattr(state, "points", None), timing_ms=dict(state.timing_ms),
-                  fps=fps, t=frame.t, status="playing")
-
     def _emit(self, note: Note) -> None:
         if self.sound_on and self.local_sound is not None:
-            self.local_sound.play(note.index, note.velocity)
+            try:
+                self.local_sound.play(note.index, note.velocity)
+            except Exception as e:  # noqa: BLE001 - the page still plays it
+                self.log.report("warning", f"playing a note on this machine failed: {one_line(e)}")
         with self._lock:
             self.note_count += 1
             self.notes.append(LoggedNote(self.note_count, note.index, note.velocity,

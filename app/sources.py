@@ -1,12 +1,12 @@
 """Depth sources of the instrument: an OAK-D camera, a recording, or a synthetic hand.
 
 Every source delivers :class:`DepthFrame` objects at the tracker's resolution (320 x 240 by
-default) with matching :class:`~tracker.camera.Intrinsics`, and ``None`` once it has ended.
+default) with matching :class:`~tracker.camera.Intrinsics`, and ``None`` once it has ended. Each
+frame also carries what the source delivered as it was (:class:`RawFrame`: its own resolution
+and depth unit), which is what ``--record`` writes.
 
-- :class:`CameraSource`: a Luxonis OAK-D through depthai (v3 API). Depth is aligned to the
-  colour camera, centre-cropped to 4:3 and scaled, with the factory calibration's intrinsics.
-  The device search is bounded (:func:`find_cameras`), so a machine without a camera never hangs.
-- :class:`RecordingSource`: a recording folder (DESIGN.md format), looping or stopping at its end.
+- :class:`app.camera.CameraSource`: a Luxonis OAK-D through depthai (v3 API), in its own module.
+- :class:`RecordingSource`: a recording folder (docs/conventions.md), looping or stopping at its end.
 - :class:`SyntheticSource`: a virtual hand playing a melody (:func:`app.performance.melody`),
   rendered with Kinect-class noise, so the demo works on any machine.
 
@@ -18,15 +18,15 @@ from __future__ import annotations
 
 import logging
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+
 import cv2
 import numpy as np
 
 from tracker.camera import Intrinsics
 from tracker.model import Pose
 
-from .bounded import bounded
 from .config import SourceConfig
 
 log = logging.getLogger("app")
@@ -39,13 +39,31 @@ class SourceError(Exception):
 
 
 @dataclass
+class RawFrame:
+    """A frame as its source delivered it, before cropping and scaling: what ``--record`` writes."""
+
+    data: np.ndarray            # (H, W) uint16; data * unit_mm = depth in mm, 0 = no reading
+    unit_mm: float
+    intrinsics: Intrinsics      # of ``data``
+    t: float                    # on the source's clock (s)
+    #: frames the source produced but lost just before this one (a camera queue overflowing)
+    dropped_before: int = 0
+
+
+@dataclass
 class DepthFrame:
-    """One depth frame: (H, W) float32 mm (0 = no reading), time on the source's clock (s)."""
+    """One depth frame to track: (H, W) float32 mm (0 = no reading), time on the source's clock (s).
+
+    ``delivered`` holds every frame the source gave with this one, oldest first, this frame's own
+    last: a camera hands over the frames that queued up while the last one was tracked; only the
+    newest is tracked, all are recorded.
+    """
 
     depth_mm: np.ndarray
     t: float
     index: int
     truth: Pose | None = None      # the synthetic hand's true pose
+    delivered: list[RawFrame] = field(default_factory=list)
 
 
 class Source:
@@ -60,6 +78,11 @@ class Source:
 
     def __init__(self, name: str, intrinsics: Intrinsics, hand: str, fps: float):
         self.name, self.intrinsics, self.hand, self.fps = name, intrinsics, hand, fps
+        #: what open_source was given for it ("camera", "demo", "synthetic" or a path): the
+        #: player uses it to fall back to another source, never the same one
+        self.spec: str | None = None
+        #: frames the source lost so far (a camera queue overflowing)
+        self.dropped = 0
 
     def read(self) -> DepthFrame | None:
         raise NotImplementedError
@@ -107,7 +130,7 @@ class RecordingSource(Source):
         path = Path(path)
         if path.is_dir() and not (path / "meta.json").exists():
             raise SourceError(f"{path}: not a recording (no meta.json; a recording is a folder "
-                              "with meta.json and depth/, see DESIGN.md)")
+                              "with meta.json and depth/, see docs/conventions.md)")
         try:
             self.reader = RecordingReader(path)
             if len(self.reader) == 0:
@@ -136,12 +159,14 @@ class RecordingSource(Source):
         i = self._i
         self._i += 1
         try:
-            raw = self.reader.depth_mm(i)
+            stored = self.reader.depth_raw(i)
         except RecordingError as e:
             raise SourceError(str(e)) from None
-        depth, _ = fit_depth(raw, self.reader.meta.intrinsics, self.config.width, self.config.height)
+        meta = self.reader.meta
+        depth, _ = fit_depth(stored * np.float32(meta.depth_unit_mm), meta.intrinsics,
+                             self.config.width, self.config.height)
         t = float(self._t[i] - self._t[0]) + self._lap * self.period
-        return DepthFrame(depth, t, i)
+        return DepthFrame(depth, t, i, delivered=[RawFrame(stored, meta.depth_unit_mm, meta.intrinsics, t)])
 
     def describe(self) -> str:
         return f"{self.name} ({len(self.reader)} frames, {'looping' if self.loop else 'once'})"
@@ -186,7 +211,10 @@ class SyntheticSource(Source):
         depth = self._renderer.render(pose, with_points=False).depth_mm
         if self.noise:
             depth = self._noise.apply(depth, self._rng)
-        frame = DepthFrame(depth, t, self._i, truth=pose)
+        # recorded at 1 mm, as the recording format's default unit
+        stored = np.clip(np.round(np.nan_to_num(depth, nan=0.0)), 0, 65535).astype(np.uint16)
+        frame = DepthFrame(depth, t, self._i, truth=pose,
+                           delivered=[RawFrame(stored, 1.0, self.intrinsics, t)])
         self._i += 1
         return frame
 
@@ -199,112 +227,6 @@ class SyntheticSource(Source):
         return f"synthetic hand playing '{self.performance.name}' ({self.performance.duration:.0f} s loop)"
 
 
-# --------------------------------------------------------------------------- OAK-D camera
-
-def search_cameras(timeout: float = 3.0) -> tuple[list, str]:
-    """depthai DeviceInfo of every attached OAK device, found within ``timeout`` seconds, and
-    why there is none when the list is empty (depthai missing, the search failed or timed out)."""
-    os.environ.setdefault("DEPTHAI_LEVEL", "error")   # no USB-protocol warnings at import
-
-    def search():
-        import depthai as dai
-
-        return list(dai.Device.getAllAvailableDevices())
-
-    try:
-        devices = bounded(search, timeout, "the device search", SourceError)
-    except SourceError as e:
-        return [], str(e)
-    return devices, "" if devices else "no device attached"
-
-
-def find_cameras(timeout: float = 3.0) -> list:
-    """The attached OAK devices (:func:`search_cameras` without the reason)."""
-    return search_cameras(timeout)[0]
-
-
-class CameraSource(Source):
-    """Depth from a Luxonis OAK-D (depthai v3), aligned to its colour camera (CAM_A).
-
-    Use :meth:`open`, which searches for a device first (bounded) and raises SourceError when
-    there is none.
-    """
-
-    kind = "camera"
-    realtime = True
-
-    def __init__(self, device_info, config: SourceConfig = SourceConfig(), hand: str = "right"):
-        import depthai as dai
-
-        self.config = config
-        w, h = config.camera_size
-
-        def start():
-            device = dai.Device(device_info)
-            pipeline = dai.Pipeline(device)
-            left = pipeline.create(dai.node.Camera).build(dai.CameraBoardSocket.CAM_B)
-            right = pipeline.create(dai.node.Camera).build(dai.CameraBoardSocket.CAM_C)
-            stereo = pipeline.create(dai.node.StereoDepth)
-            stereo.setDefaultProfilePreset(dai.node.StereoDepth.PresetMode.DEFAULT)
-            stereo.setLeftRightCheck(True)
-            stereo.setSubpixel(True)
-            stereo.setDepthAlign(dai.CameraBoardSocket.CAM_A)
-            stereo.setOutputSize(w, h)
-            left.requestOutput((w, h), fps=config.camera_fps).link(stereo.left)
-            right.requestOutput((w, h), fps=config.camera_fps).link(stereo.right)
-            queue = stereo.depth.createOutputQueue(maxSize=2, blocking=False)
-            pipeline.start()
-            return device, pipeline, queue
-
-        self._device, self._pipeline, self._queue = bounded(
-            start, config.camera_connect_s, "starting the OAK-D depth pipeline", SourceError)
-        self._calib = self._device.readCalibration()
-        self._dai = dai
-        self._K_raw: Intrinsics | None = None
-        self._t0: float | None = None
-        self._i = 0
-        name = getattr(device_info, "deviceId", None) or getattr(device_info, "name", "OAK-D")
-        K0 = self._intrinsics_for(w, h)
-        _, K = fit_depth(np.zeros((h, w), np.float32), K0, config.width, config.height)
-        super().__init__(f"OAK-D camera {name}", K, hand, config.camera_fps)
-
-    @classmethod
-    def open(cls, config: SourceConfig = SourceConfig(), hand: str = "right") -> "CameraSource":
-        devices, why = search_cameras(config.camera_search_s)
-        if not devices:
-            raise SourceError(f"no OAK-D camera found ({why})")
-        return cls(devices[0], config, hand)
-
-    def _intrinsics_for(self, w: int, h: int) -> Intrinsics:
-        M = np.asarray(self._calib.getCameraIntrinsics(self._dai.CameraBoardSocket.CAM_A, w, h))
-        return Intrinsics(float(M[0, 0]), float(M[1, 1]), float(M[0, 2]), float(M[1, 2]), w, h)
-
-    def read(self) -> DepthFrame | None:
-        from datetime import timedelta
-
-        msg = self._queue.get(timedelta(seconds=2.0))
-        if msg is None:
-            raise SourceError("the OAK-D camera sent no frame for 2 s (unplugged?)")
-        raw = np.asarray(msg.getFrame(), dtype=np.float32)      # uint16 mm
-        h, w = raw.shape
-        if self._K_raw is None or (self._K_raw.width, self._K_raw.height) != (w, h):
-            self._K_raw = self._intrinsics_for(w, h)
-        depth, K = fit_depth(raw, self._K_raw, self.config.width, self.config.height)
-        self.intrinsics = K
-        ts = msg.getTimestamp().total_seconds()
-        self._t0 = ts if self._t0 is None else self._t0
-        frame = DepthFrame(depth, ts - self._t0, self._i)
-        self._i += 1
-        return frame
-
-    def close(self) -> None:
-        try:
-            self._pipeline.stop()
-            self._device.close()
-        except Exception as e:  # noqa: BLE001 - closing must not raise
-            log.debug("closing the camera: %s", e)
-
-
 # --------------------------------------------------------------------------- choosing one
 
 def open_source(spec: str | None, loop: bool = True, hand: str | None = None,
@@ -314,20 +236,28 @@ def open_source(spec: str | None, loop: bool = True, hand: str | None = None,
     ``None`` (the default) is the camera if one is attached, else the bundled demo recording
     (``assets/demo``), else the synthetic hand; each fallback is logged.
     """
+    if spec is not None:
+        source = _open(spec, loop, hand, config)
+        source.spec = spec
+        return source
+    try:
+        return open_source("camera", loop, hand, config)
+    except SourceError as e:
+        log.info("%s; playing the demo recording", e)
+    try:
+        return open_source("demo", loop, hand, config)
+    except SourceError as e:
+        log.warning("%s; playing the synthetic hand", e)
+    return open_source("synthetic", loop, hand, config)
+
+
+def _open(spec: str, loop: bool, hand: str | None, config: SourceConfig) -> Source:
     if spec == "camera":
+        from .camera import CameraSource
+
         return CameraSource.open(config, hand or "right")
     if spec == "synthetic":
         return SyntheticSource(hand=hand or "right", config=config)
     if spec == "demo":
         return RecordingSource(DEMO_RECORDING, loop, config, hand)
-    if spec is not None:
-        return RecordingSource(spec, loop, config, hand)
-    try:
-        return CameraSource.open(config, hand or "right")
-    except SourceError as e:
-        log.info("%s; playing the demo recording", e)
-    try:
-        return RecordingSource(DEMO_RECORDING, loop, config, hand)
-    except SourceError as e:
-        log.warning("%s; playing the synthetic hand", e)
-    return SyntheticSource(hand=hand or "right", config=config)
+    return RecordingSource(spec, loop, config, hand)

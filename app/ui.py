@@ -43,6 +43,11 @@ def pool_to_camera(p: np.ndarray) -> np.ndarray:
     return POOL_CENTER + POOL_SIDE * (np.asarray(p, float) @ POOL_R.T)
 
 
+def md_escape(text: str) -> str:
+    """``text`` shown as it is in markdown (paths and messages hold _ and *)."""
+    return "".join("\\" + c if c in "\\`*_[]<>|~" else c for c in str(text))
+
+
 class InstrumentUI:
     """Builds the page on ``server`` and keeps it up to date from ``instrument``.
 
@@ -62,6 +67,7 @@ class InstrumentUI:
         self.sources = sources
         self._last_frames = -1
         self._last_notes = -1
+        self._last_messages = -1
         self._last_status = 0.0
         self._stop = False
         self._build_scene()
@@ -115,6 +121,7 @@ class InstrumentUI:
         g.add_html(sound_button_html(wav_paths))
         self.feed = g.add_html(feed_html([], inst.sound_on, inst.volume, self.config.ui.log_lines))
         self.status = g.add_markdown("starting ...")
+        self.messages = g.add_markdown("")
         tabs = g.add_tab_group()
         with tabs.add_tab("Play"):
             self.sound = g.add_checkbox("Sound", inst.sound_on,
@@ -190,8 +197,11 @@ class InstrumentUI:
         if inst.note_count != self._last_notes:
             self._last_notes = inst.note_count
             self._push_feed()
+        if inst.log.seq != self._last_messages:
+            self._last_messages = inst.log.seq
+            self.messages.content = self._messages_text()
         now = time.monotonic()
-        if now - self._last_status > 0.5:
+        if now - self._last_status > 0.5 or not inst.running:
             self._last_status = now
             self.status.content = self._status_text(snap)
 
@@ -212,14 +222,26 @@ class InstrumentUI:
             self.points.visible = False
 
     def _status_text(self, snap) -> str:
+        inst = self.instrument
         t = snap.timing_ms
         stages = " · ".join(f"{k} {t[k]:.0f}" for k in ("detect", "parse", "fingertips", "pose")
                             if k in t)
         hand = "hand tracked" if snap.hand_found else "no hand"
+        status = snap.status if inst.running else "stopped: the playing thread is not running"
         clients = len(self.server.get_clients())
-        return (f"**{snap.fps:.1f} fps** · {hand} · {snap.status}  \n"
-                f"tracker ms: {stages or '-'} · total {t.get('total', 0):.0f}  \n"
-                f"source: {snap.source} · {clients} tab{'s' if clients != 1 else ''} open")
+        lines = [f"**{snap.fps:.1f} fps** · {hand} · {md_escape(status)}",
+                 f"tracker ms: {stages or '-'} · total {t.get('total', 0):.0f}",
+                 f"source: {md_escape(snap.source)} · {clients} tab{'s' if clients != 1 else ''} open"
+                 + (f" · {snap.dropped} frames dropped by the source" if snap.dropped else "")]
+        if inst.recorder is not None:
+            lines.append(md_escape(inst.recorder.status().text()))
+        return "  \n".join(lines)
+
+    def _messages_text(self) -> str:
+        shown = self.instrument.log.recent(self.config.ui.messages_shown)
+        marks = {"info": "·", "warning": "⚠", "error": "✖"}
+        return "  \n".join(f"{marks.get(m.level, '·')} {time.strftime('%H:%M:%S', time.localtime(m.t))} "
+                            f"{md_escape(m.line())}" for m in shown)
 
     def run(self) -> None:
         """Refresh at ``update_hz`` until :meth:`close` (or Ctrl-C)."""

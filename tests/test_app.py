@@ -14,32 +14,15 @@ import pytest
 from app.browser_audio import LoggedNote, feed_html, sound_button_html
 from app.config import AppConfig, SourceConfig, WaterConfig
 from app.instrument import Instrument
-from app.recorder import FrameRecorder, check_record_folder
+from app.camera import find_cameras
 from app.sound import LocalSound, load_samples, sound_paths
-from app.sources import (DEMO_RECORDING, RecordingSource, SourceError, SyntheticSource, fit_depth,
-                         find_cameras, open_source)
+from app.sources import DEMO_RECORDING, RecordingSource, SourceError, SyntheticSource, fit_depth, open_source
 from app.water import WaterSurface
 from tracker.camera import Intrinsics, backproject, project
-from tracker.io import RecordingMeta, RecordingReader, RecordingWriter
-from tracker.model import FINGERS, HandModel
+from tracker.model import FINGERS
 
-from .conftest import ROOT, one_line_error
-
-K = Intrinsics.kinect_qvga()
-
-
-def write_recording(path, n=5, K=K):
-    meta = RecordingMeta(width=K.width, height=K.height, intrinsics=K, fps=30.0, hand="right",
-                         source="synthetic")
-    with RecordingWriter(path, meta) as w:
-        for i in range(n):
-            w.write(np.full((K.height, K.width), 800.0 + i, np.float32), t=i / 30)
-    return path
-
-
-def run_app(*args, timeout=60):
-    return subprocess.run([sys.executable, "-m", "app", *map(str, args)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout)
+from .conftest import ROOT
+from .fakes import FakeTracker, free_port, wait_for, write_recording
 
 
 # --------------------------------------------------------------------------- water
@@ -253,53 +236,7 @@ def test_synthetic_source_renders_a_noisy_hand():
         src.close()
 
 
-# --------------------------------------------------------------------------- recording
-
-def test_record_folder_never_overwrites(tmp_path):
-    (tmp_path / "full").mkdir()
-    (tmp_path / "full" / "mine.txt").write_text("mine")
-    with pytest.raises(ValueError, match="not empty"):
-        check_record_folder(tmp_path / "full")
-    with pytest.raises(ValueError, match="does not exist"):
-        check_record_folder(tmp_path / "no" / "such")
-    r = FrameRecorder(tmp_path / "take")
-    src = SimpleNamespace(intrinsics=K, fps=30.0, hand="right", kind="camera", name="OAK-D camera x")
-    for i in range(3):
-        r.write(src, np.full((240, 320), 700.0 + i, np.float32), t=5.0 + i / 30)
-    r.close()
-    rec = RecordingReader(tmp_path / "take")
-    assert len(rec) == 3 and rec.meta.source == "oak-d"
-    assert rec.timestamps[0] == 0.0 and rec.depth_mm(2)[0, 0] == 702.0
-
-
 # --------------------------------------------------------------------------- the engine
-
-class FakeTracker:
-    """Hand states from the synthetic source's own performance (no depth processing)."""
-
-    def __init__(self, K, hand, perf=None):
-        self.K, self.model, self.perf, self.frames = K, HandModel(), perf, 0
-
-    def update(self, depth, t=None):
-        self.frames += 1
-        if self.perf is None:
-            return SimpleNamespace(hand_found=False, pose=None, fingertips={}, model_fingertips={},
-                                   points=None, timing_ms={"total": 1.0})
-        pose = self.perf.pose_at(t % self.perf.duration)
-        tips = self.model.forward(pose).fingertips
-        d = {f: tips[i] for i, f in enumerate(FINGERS)}
-        return SimpleNamespace(hand_found=True, pose=pose, fingertips=d, model_fingertips=d,
-                               points=tips, timing_ms={"detect": 1.0, "total": 2.0})
-
-
-def wait_for(cond, timeout=20.0):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        if cond():
-            return True
-        time.sleep(0.02)
-    return False
-
 
 def test_a_recording_that_ends_stops_cleanly(tmp_path):
     rec = write_recording(tmp_path / "r", n=6)
@@ -380,12 +317,6 @@ def test_an_unavailable_source_keeps_the_current_one(tmp_path):
 
 
 # --------------------------------------------------------------------------- the page
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 def test_page_builds_and_updates_without_a_browser():
     import viser
