@@ -240,10 +240,10 @@ class Recorder:
             self._part = part
         self._write_meta(part)
         if previous is None:
-            self._report("info", f"recording {item.source} to {path}")
+            self._report("info", f"--record: writing {item.source} to {path}")
         else:
             why = "the source changed" if previous.source != item.source else "the frame size changed"
-            self._report("info", f"{why}: recording {item.source} to {path} ({previous.frames} frames "
+            self._report("info", f"{why}: writing {item.source} to {path} ({previous.frames} frames "
                                  f"kept in {previous.path})")
         return part
 

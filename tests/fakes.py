@@ -119,3 +119,30 @@ class FlakySource(Source):
 
     def close(self):
         self.inner.close()
+
+
+def distinct_recording(path, n=30, K=Intrinsics(476.0, 476.0, 319.5, 239.5, 640, 480), unit_mm=0.125,
+                       fps=30.0):
+    """A recording whose every frame differs (stored values 4000 + u + v + 37 i), at the size
+    and depth unit of an SR305 by default."""
+    meta = RecordingMeta(width=K.width, height=K.height, intrinsics=K, depth_unit_mm=unit_mm, fps=fps,
+                         hand="right", source="sr305-like")
+    with RecordingWriter(path, meta) as w:
+        for i in range(n):
+            w.write(distinct_frame(i, K.width, K.height), t=i / fps, raw=True)
+    return path
+
+
+def distinct_frame(i: int, w: int, h: int) -> np.ndarray:
+    v, u = np.mgrid[0:h, 0:w]
+    return (4000 + u + v + 37 * i).astype(np.uint16)
+
+
+def frame_sources(rec, n_source: int) -> list[int]:
+    """For a recording of a looping ``distinct_recording`` of ``n_source`` frames: the source
+    frame each recorded frame is, found from its values."""
+    out = []
+    for k in range(len(rec)):
+        d = rec.depth_raw(k)
+        out.append(int(round((int(d[0, 0]) - 4000) / 37)) % n_source)
+    return out
