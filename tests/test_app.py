@@ -22,7 +22,7 @@ from tracker.camera import Intrinsics, backproject, project
 from tracker.model import FINGERS
 
 from .conftest import ROOT
-from .fakes import FakeTracker, free_port, wait_for, write_recording
+from .fakes import FakeQueue, FakeTracker, camera_frames, free_port, oak_intrinsics, wait_for, write_recording
 
 
 # --------------------------------------------------------------------------- water
@@ -178,6 +178,32 @@ def test_default_source_falls_back_to_the_demo_recording(monkeypatch):
     assert len(src.reader) > 90 and src.reader.meta.extra["notes"]
     size = sum(p.stat().st_size for p in DEMO_RECORDING.rglob("*") if p.is_file())
     assert size < 1.5e6
+
+
+def test_camera_source_reads_a_device_queue():
+    from app.camera import CameraSource
+
+    queue = FakeQueue(camera_frames([7, 8]))
+    cam = CameraSource(queue, oak_intrinsics, "OAK-D camera FAKE")
+    assert (cam.intrinsics.width, cam.intrinsics.height) == (320, 240)
+    first = cam.read()                                  # both queued frames at once
+    assert [r.data[0, 0] for r in first.delivered] == [607, 608] and first.t == pytest.approx(1 / 30, abs=1e-5)
+    assert all(r.data.shape == (400, 640) and r.data.dtype == np.uint16 and r.unit_mm == 1.0
+               and r.intrinsics == oak_intrinsics(640, 400) for r in first.delivered)
+    _, K2 = fit_depth(np.zeros((400, 640), np.float32), oak_intrinsics(640, 400), 320, 240)
+    assert first.depth_mm.shape == (240, 320) and np.all(first.depth_mm == 608) and cam.intrinsics == K2
+    queue.messages = camera_frames([11])                # the device queue lost 9 and 10
+    later = cam.read()
+    assert later.delivered[0].dropped_before == 2 and cam.dropped == 2 and later.index == 1
+    assert later.t == pytest.approx(4 / 30, abs=1e-5)
+    with pytest.raises(SourceError, match=r"the OAK-D camera sent no frame for 2 s \(unplugged\?\)"):
+        cam.read()
+    queue.fail = RuntimeError("Communication exception (X_LINK_ERROR)")
+    with pytest.raises(SourceError, match=r"the OAK-D camera stopped \(Communication exception \(X_LINK_ERROR\)\)"):
+        cam.read()
+    closed = []
+    CameraSource(FakeQueue(), oak_intrinsics, "x", on_close=lambda: closed.append(1)).close()
+    assert closed == [1]
 
 
 def test_bad_recording_paths_are_one_line_errors(tmp_path):
