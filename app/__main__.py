@@ -30,6 +30,7 @@ examples:
   python -m app --source out/grasp --no-loop
   python -m app --source camera --record out/my-take
   python -m app --host 0.0.0.0                   # reachable from other machines
+  python -m app soak --minutes 20 --tabs 10      # the load test (python -m app soak --help)
 """
 
 
@@ -57,10 +58,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="the hand that plays (default: a recording's own, else right)")
     p.add_argument("--no-local-sound", action="store_true",
                    help="never play on this machine's sound device (the browser still plays)")
+    p.add_argument("--stats", type=float, metavar="SECONDS", default=None,
+                   help="log a line of figures (fps, frames, notes, errors, tabs, memory) this often")
     p.add_argument("-v", "--verbose", action="store_true", help="more log lines")
     args = p.parse_args(argv)
     if not 0 < args.port < 65536:
         p.error(f"--port must be 1..65535, got {args.port}")
+    if args.stats is not None and not args.stats > 0:
+        p.error(f"--stats must be a positive number of seconds, got {args.stats}")
     return args
 
 
@@ -102,7 +107,13 @@ class _Signals:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the app; its exit status (0, 2 on an error, 130 / 143 when interrupted at start)."""
+    """Run the app (or ``soak``); its exit status (0, 2 on an error, 130 / 143 when interrupted
+    at start)."""
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["soak"]:
+        from .soak import main as soak
+
+        return soak(argv[1:])
     args = parse_args(argv)
     _setup_logging(args.verbose)
     signals = _Signals()
@@ -175,7 +186,7 @@ def _run(args: argparse.Namespace, signals: _Signals) -> int:
         log.info("open %s in a browser (Ctrl-C to stop)", urls[0])
         if len(urls) > 1:
             log.info("reachable from other machines at %s", ", ".join(urls[1:]))
-        ui.run()
+        ui.run(args.stats)
     finally:
         signals.stopping = True
         if ui is not None:

@@ -118,6 +118,7 @@ class Instrument:
         self._thread: threading.Thread | None = None
         self._frame_walls: deque[float] = deque(maxlen=30)
         self.errors = 0                 # every failure so far
+        self.frames_played = 0          # frames tracked, over every source
         self._failures = 0              # failed frames in a row
         self._rebuilt = False           # the tracker was rebuilt since the last good frame
         self._failed_specs: set[str] = set()
@@ -265,6 +266,7 @@ class Instrument:
         self._show_frame(src, frame, state)
 
     def _show_frame(self, src: Source, frame, state) -> None:
+        self.frames_played += 1
         now = time.monotonic()
         self._frame_walls.append(now)
         w = self._frame_walls

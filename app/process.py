@@ -18,6 +18,21 @@ ROOT = Path(__file__).resolve().parents[1]
 URL_RE = re.compile(r"open (http://\S+) in a browser")
 
 
+def rss_mb(pid: int | str = "self") -> float:
+    """Resident memory (MB) of process ``pid`` (this one by default), from ``/proc`` (Linux);
+    elsewhere this process's peak, from ``resource``."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        if pid != "self":
+            raise
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
 class AppExited(Exception):
     """The app ended before it was asked to; ``str()`` holds the end of its log."""
 
@@ -76,10 +91,7 @@ class AppProcess:
 
     def rss_mb(self) -> float:
         """The app's resident memory (MB), from ``/proc`` (Linux)."""
-        for line in Path(f"/proc/{self.pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-        raise OSError(f"no VmRSS in /proc/{self.pid}/status")
+        return rss_mb(self.pid)
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 30.0) -> int:
         """Send ``sig`` and wait for the exit status; killed if it takes over ``timeout`` s."""

@@ -23,6 +23,8 @@ import trimesh
 from .browser_audio import feed_html, sound_button_html
 from .config import NOTE_NAMES, AppConfig
 from .instrument import Instrument
+from .messages import one_line
+from .process import rss_mb
 
 log = logging.getLogger("app")
 
@@ -69,6 +71,7 @@ class InstrumentUI:
         self._last_notes = -1
         self._last_messages = -1
         self._last_status = 0.0
+        self._started = time.monotonic()
         self._stop = False
         self._build_scene()
         self._build_panel(initial, wav_paths, loop)
@@ -243,16 +246,27 @@ class InstrumentUI:
         return "  \n".join(f"{marks.get(m.level, '·')} {time.strftime('%H:%M:%S', time.localtime(m.t))} "
                             f"{md_escape(m.line())}" for m in shown)
 
-    def run(self) -> None:
-        """Refresh at ``update_hz`` until :meth:`close` (or Ctrl-C)."""
+    def stats_line(self) -> str:
+        """One line of figures for ``--stats`` (parsed by :mod:`app.soak`)."""
+        inst, snap = self.instrument, self.instrument.snapshot()
+        return (f"stats: up {time.monotonic() - self._started:.1f} s, {snap.fps:.1f} fps, "
+                f"{inst.frames_played} frames, {inst.note_count} notes, {inst.errors} errors, "
+                f"{len(self.server.get_clients())} tabs, rss {rss_mb():.1f} MB")
+
+    def run(self, stats_every: float | None = None) -> None:
+        """Refresh at ``update_hz`` until :meth:`close` (or Ctrl-C); log :meth:`stats_line`
+        every ``stats_every`` seconds if given."""
         period = 1.0 / self.config.ui.update_hz
-        last = time.monotonic()
+        last = next_stats = time.monotonic()
         while not self._stop:
             now = time.monotonic()
             try:
                 self.update(now - last)
             except Exception as e:  # noqa: BLE001 - a failed refresh must not stop the app
-                log.debug("UI refresh failed: %s", e)
+                self.instrument.log.report("warning", f"refreshing the page failed: {one_line(e)}")
+            if stats_every and now >= next_stats:
+                next_stats = now + stats_every
+                log.info("%s", self.stats_line())
             last = now
             time.sleep(max(0.0, period - (time.monotonic() - now)))
 

@@ -12,12 +12,9 @@ Usage: python scripts/make_app_screenshot.py [--out docs/app.png] [--notes 4]
 from __future__ import annotations
 
 import argparse
-import os
-import re
-import signal
 import socket
-import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -34,6 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     from playwright.sync_api import sync_playwright
 
     from app.browser import BrowserNotFound, find_chromium, launch
+    from app.process import AppExited, AppProcess
 
     try:
         chromium = find_chromium()
@@ -43,20 +41,17 @@ def main(argv: list[str] | None = None) -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    log = Path("/tmp") / f"app-screenshot-{port}.log"
-    env = {**os.environ, "PYOPENGL_PLATFORM": "egl"}
-    with open(log, "w") as f:
-        proc = subprocess.Popen([sys.executable, "-m", "app", "--source", "synthetic", "--port", str(port),
-                                 "--no-local-sound"], cwd=ROOT, env=env, stdout=f, stderr=subprocess.STDOUT)
+    log = Path(tempfile.mkstemp(prefix="app-screenshot-", suffix=".log")[1])
+    app = AppProcess(["--source", "synthetic", "--port", port, "--no-local-sound"], log)
     try:
-        while not re.search(r"open http://", log.read_text()):
-            if proc.poll() is not None:
-                sys.exit(f"the app exited: {log.read_text()}")
-            time.sleep(0.2)
+        try:
+            url = app.url()
+        except AppExited as e:
+            sys.exit(f"make_app_screenshot: error: {e}")
         with sync_playwright() as p:
             browser = launch(p, chromium)
             page = browser.new_page(viewport={"width": 1400, "height": 820})
-            page.goto(f"http://127.0.0.1:{port}")
+            page.goto(url)
             page.wait_for_selector("#wo-sound-btn", timeout=60_000)
             page.click("#wo-sound-btn")
             for close in page.locator(".mantine-Notification-closeButton").all():
@@ -72,8 +67,7 @@ def main(argv: list[str] | None = None) -> int:
                 time.sleep(0.25)
             browser.close()
     finally:
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(timeout=20)
+        app.stop()
     print(f"wrote {args.out}")
     return 0
 

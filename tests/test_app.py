@@ -1,7 +1,6 @@
 """The instrument's parts: water, sounds, sources, recording, the engine, the page and the CLI."""
 
 import logging
-import socket
 import subprocess
 import sys
 import time

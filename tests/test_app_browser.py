@@ -8,9 +8,7 @@ fails. Set ``APP_SCREENSHOT=path.png`` to keep the screenshot.
 """
 
 import os
-import re
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -19,8 +17,10 @@ from pathlib import Path
 import pytest
 
 from app.browser import CHROMIUM_ARGS, BrowserNotFound, browser_required, find_chromium
+from app.process import AppProcess
 
 from .conftest import ROOT
+from .fakes import free_port
 
 #: as a user's browser: audio only after a click (the sound button's)
 TEST_ARGS = [*CHROMIUM_ARGS, "--autoplay-policy=user-gesture-required"]
@@ -36,12 +36,6 @@ def chromium_or_skip() -> Path:
             pytest.fail(f"the browser test is required here but cannot run: {e}")
         pytest.skip(str(e))
     return path
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_until(cond, timeout: float, what: str, proc=None):
@@ -67,16 +61,10 @@ def test_app_plays_in_the_browser(tmp_path):
     from playwright.sync_api import sync_playwright
 
     port = free_port()
-    log_path = tmp_path / "app.log"
-    env = {**os.environ, "PYOPENGL_PLATFORM": "egl", "PYTHONUNBUFFERED": "1"}
-    with open(log_path, "w") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "app", "--source", "synthetic", "--port",
-                                 str(port), "--no-local-sound"], cwd=ROOT, env=env, stdout=log,
-                                stderr=subprocess.STDOUT)
+    app = AppProcess(["--source", "synthetic", "--port", port, "--no-local-sound"], tmp_path / "app.log")
+    proc, log_path = app.proc, app.log_path
     try:
-        url = wait_until(lambda: (m := re.search(r"open (http://\S+) in a browser",
-                                                 log_path.read_text())) and m.group(1),
-                         60, "the app to serve", proc)
+        url = app.url(60)
         assert url == f"http://127.0.0.1:{port}"
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=str(chromium), args=TEST_ARGS)
@@ -116,13 +104,8 @@ def test_app_plays_in_the_browser(tmp_path):
         status = log_path.read_text()
         assert "Traceback" not in status and "error" not in status.lower().replace("error_", "")
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 0, log_path.read_text()
+        app.stop(signal.SIGTERM, timeout=20)
+    assert proc.returncode == 0, app.log()
 
 
 # --------------------------------------------------------------------------- finding the browser

@@ -1,11 +1,9 @@
 """The playing thread never fails silently: failures injected at every stage are shown (a message
 and the status) and the instrument recovers, or plays another source."""
 
-import sys
 import threading
 import time
 
-import numpy as np
 import pytest
 
 from app.camera import CameraSource
