@@ -22,7 +22,7 @@ sources:
   camera        an OAK-D through depthai; fails with a message when none is attached
   synthetic     a virtual hand playing a melody, tracked like a real one
   demo          the bundled demo recording
-  PATH          a recording folder (meta.json + depth/, see DESIGN.md)
+  PATH          a recording folder (meta.json + depth/, see docs/conventions.md)
 
 examples:
   python -m app                                  # then open http://127.0.0.1:8080

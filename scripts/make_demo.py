@@ -2,7 +2,7 @@
 """Render the bundled demo recording ``assets/demo``: the synthetic hand playing its melody.
 
 320 x 240 at 30 fps with Kinect-class noise, written with :class:`tracker.io.RecordingWriter`
-(the recording format of DESIGN.md). The background is out of the sensor's range (no reading),
+(the recording format of docs/conventions.md). The background is out of the sensor's range (no reading),
 as in a room seen from more than 1.5 m, which keeps the PNGs small; they are then re-encoded at
 the strongest PNG compression (same pixels). ``meta.json`` lists the melody's notes.
 
