@@ -37,6 +37,7 @@ from typing import Callable
 from tracker.io import RecordingError, RecordingMeta, RecordingWriter
 
 from .config import RecordConfig
+from .sources import RawFrame
 
 log = logging.getLogger("app")
 
@@ -109,7 +110,7 @@ class _Item:
     kind: str
     fps: float
     hand: str
-    raw: object                 # RawFrame
+    raw: RawFrame
     lost_before: int            # frames the full queue dropped just before this one
 
 
@@ -195,7 +196,7 @@ class Recorder:
                 continue
             try:
                 self._write(item)
-            except (OSError, RecordingError, ValueError) as e:
+            except Exception as e:  # noqa: BLE001 - a full disk, or anything else: never silent
                 self._failed(e)
         if self._part is not None and self._error is None:
             try:

@@ -69,16 +69,41 @@ class SoakResult:
     passed: bool = False
     reasons: list[str] = field(default_factory=list)
 
-    # ---- figures from the samples after the warm-up
-    def rates(self, warmup_s: float) -> list[float]:
-        """Frames per second between consecutive stats lines after the warm-up."""
-        s = [x for x in self.samples if x.t >= warmup_s]
-        return [(b.frames - a.frames) / (b.t - a.t) for a, b in zip(s, s[1:]) if b.t > a.t]
+    def figures(self, warmup_s: float) -> "Figures | None":
+        """The figures of the stats lines after the warm-up; None with fewer than 3 of them."""
+        after = [x for x in self.samples if x.t >= warmup_s]
+        if len(after) < 3:
+            return None
+        rates = [(b.frames - a.frames) / (b.t - a.t) for a, b in zip(after, after[1:]) if b.t > a.t]
+        third = max(1, len(rates) // 3)
+        tabs = [x.tabs for x in after]
+        return Figures(
+            fps_median=statistics.median(rates), fps_min=min(rates), fps_max=max(rates),
+            fps_first_third=statistics.median(rates[:third]), fps_last_third=statistics.median(rates[-third:]),
+            rss_start=after[0].rss_mb, rss_end=after[-1].rss_mb, rss_peak=max(x.rss_mb for x in after),
+            rss_served=self.samples[0].rss_mb, tabs_mean=statistics.mean(tabs), tabs_min=min(tabs),
+            tabs_max=max(tabs), frames=after[-1].frames, notes=after[-1].notes, errors=after[-1].errors)
 
-    def memory(self, warmup_s: float) -> tuple[float, float, float]:
-        """RSS (MB) at the first sample after the warm-up, at the last one, and the largest."""
-        s = [x for x in self.samples if x.t >= warmup_s] or self.samples
-        return s[0].rss_mb, s[-1].rss_mb, max(x.rss_mb for x in s)
+
+@dataclass
+class Figures:
+    """What the soak reports, from the app's stats lines after the warm-up."""
+
+    fps_median: float           # frames per second over each 10 s interval
+    fps_min: float
+    fps_max: float
+    fps_first_third: float      # medians of the first and the last third of the intervals
+    fps_last_third: float
+    rss_start: float            # MB, at the end of the warm-up
+    rss_end: float
+    rss_peak: float
+    rss_served: float           # MB, when the app had just served its page
+    tabs_mean: float            # tabs connected to the app
+    tabs_min: int
+    tabs_max: int
+    frames: int                 # at the end
+    notes: int
+    errors: int
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -204,7 +229,12 @@ def soak(args: argparse.Namespace, say=print) -> SoakResult:
     chromium = find_chromium()
     rng = random.Random(args.seed)
     result = SoakResult(args.minutes, args.source, args.tabs)
-    log_path = Path(args.log) if args.log else Path(tempfile.mkstemp(prefix="app-soak-", suffix=".log")[1])
+    if args.log:
+        log_path = Path(args.log)
+    else:
+        fd, name = tempfile.mkstemp(prefix="app-soak-", suffix=".log")
+        os.close(fd)
+        log_path = Path(name)
     port = args.port or _free_port()
     app = AppProcess(["--source", args.source, "--port", port, "--no-local-sound", "--stats", "10"], log_path)
     try:
@@ -267,19 +297,16 @@ def _samples(log: str) -> list[Sample]:
 
 def _judge(r: SoakResult, args: argparse.Namespace) -> None:
     reasons = []
-    if len(r.samples) < 3:
-        reasons.append(f"only {len(r.samples)} stats lines from the app")
+    f = r.figures(args.warmup)
+    if f is None:
+        reasons.append(f"fewer than 3 stats lines of the app after the warm-up of {args.warmup:g} s")
     else:
-        start, end, _ = r.memory(args.warmup)
-        if end - start > args.max_growth_mb:
-            reasons.append(f"memory grew by {end - start:.1f} MB (more than {args.max_growth_mb:g})")
-        rates = r.rates(args.warmup)
-        third = max(1, len(rates) // 3)
-        first, last = statistics.median(rates[:third]), statistics.median(rates[-third:])
-        if last < (1 - args.fps_tolerance) * first:
-            reasons.append(f"the frame rate fell from {first:.1f} to {last:.1f} fps")
-        if r.samples[-1].errors:
-            reasons.append(f"the app counted {r.samples[-1].errors} errors")
+        if f.rss_end - f.rss_start > args.max_growth_mb:
+            reasons.append(f"memory grew by {f.rss_end - f.rss_start:.1f} MB (more than {args.max_growth_mb:g})")
+        if f.fps_last_third < (1 - args.fps_tolerance) * f.fps_first_third:
+            reasons.append(f"the frame rate fell from {f.fps_first_third:.1f} to {f.fps_last_third:.1f} fps")
+        if f.errors:
+            reasons.append(f"the app counted {f.errors} errors")
     if r.app_problems:
         reasons.append(f"{len(r.app_problems)} warning or error lines in the app's log")
     if r.page_errors:
@@ -293,25 +320,22 @@ def report(r: SoakResult, warmup_s: float) -> list[str]:
     """The summary, one figure a line."""
     lines = [f"soak: {r.minutes:g} min on the {r.source} source, up to {r.max_tabs} tabs at once: "
              f"{r.tabs_opened} opened, {r.tabs_closed} closed, {r.tabs_loaded} of those loaded the page"]
-    if len(r.samples) >= 3:
-        connected = [x.tabs for x in r.samples if x.t >= warmup_s] or [0]
-        lines.append(f"soak: tabs connected to the app (stats lines after {warmup_s:g} s): mean "
-                     f"{statistics.mean(connected):.1f}, min {min(connected)}, max {max(connected)}")
-        rates = r.rates(warmup_s)
-        third = max(1, len(rates) // 3)
-        start, end, peak = r.memory(warmup_s)
+    f = r.figures(warmup_s)
+    if f is not None:
         lines += [
-            f"soak: frames per second (10 s intervals after {warmup_s:g} s): median {statistics.median(rates):.1f}, "
-            f"min {min(rates):.1f}, max {max(rates):.1f}; first third {statistics.median(rates[:third]):.1f}, "
-            f"last third {statistics.median(rates[-third:]):.1f}",
-            f"soak: memory (RSS): {start:.1f} MB at {warmup_s:g} s, {end:.1f} MB at the end: "
-            f"{end - start:+.1f} MB (largest {peak:.1f} MB; {r.samples[0].rss_mb:.1f} MB when the page was served)",
-            f"soak: notes: {r.samples[-1].notes} played by the instrument ({r.samples[-1].frames} frames tracked), "
+            f"soak: tabs connected to the app (stats lines after {warmup_s:g} s): mean {f.tabs_mean:.1f}, "
+            f"min {f.tabs_min}, max {f.tabs_max}",
+            f"soak: frames per second (10 s intervals after {warmup_s:g} s): median {f.fps_median:.1f}, "
+            f"min {f.fps_min:.1f}, max {f.fps_max:.1f}; first third {f.fps_first_third:.1f}, "
+            f"last third {f.fps_last_third:.1f}",
+            f"soak: memory (RSS): {f.rss_start:.1f} MB at {warmup_s:g} s, {f.rss_end:.1f} MB at the end: "
+            f"{f.rss_end - f.rss_start:+.1f} MB (largest {f.rss_peak:.1f} MB; {f.rss_served:.1f} MB when "
+            "the page was served)",
+            f"soak: notes: {f.notes} played by the instrument ({f.frames} frames tracked), "
             f"{r.notes_in_tabs} played in the tabs (summed over the tabs)",
         ]
-    lines.append(f"soak: errors: {r.samples[-1].errors if r.samples else '?'} counted by the app, "
-                 f"{len(r.app_problems)} warning or error lines in its log, {len(r.page_errors)} in the pages; "
-                 f"exit status {r.exit_status}")
+    lines.append(f"soak: errors: {f.errors if f else '?'} counted by the app, {len(r.app_problems)} warning "
+                 f"or error lines in its log, {len(r.page_errors)} in the pages; exit status {r.exit_status}")
     lines += [f"soak:   {x}" for x in (r.app_problems + r.page_errors)[:10]]
     lines.append("soak: PASS" if r.passed else "soak: FAIL: " + "; ".join(r.reasons))
     return lines
@@ -330,5 +354,7 @@ def main(argv: list[str] | None = None) -> int:
     for line in report(result, args.warmup):
         print(line)
     if args.json:
-        Path(args.json).write_text(json.dumps({**asdict(result), "warmup_s": args.warmup}, indent=1) + "\n")
+        figures = result.figures(args.warmup)
+        Path(args.json).write_text(json.dumps({**asdict(result), "warmup_s": args.warmup,
+                                               "figures": asdict(figures) if figures else None}, indent=1) + "\n")
     return 0 if result.passed else 1

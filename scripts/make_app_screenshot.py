@@ -12,6 +12,7 @@ Usage: python scripts/make_app_screenshot.py [--out docs/app.png] [--notes 4]
 from __future__ import annotations
 
 import argparse
+import os
 import socket
 import sys
 import tempfile
@@ -41,7 +42,8 @@ def main(argv: list[str] | None = None) -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    log = Path(tempfile.mkstemp(prefix="app-screenshot-", suffix=".log")[1])
+    fd, log = tempfile.mkstemp(prefix="app-screenshot-", suffix=".log")
+    os.close(fd)
     app = AppProcess(["--source", "synthetic", "--port", port, "--no-local-sound"], log)
     try:
         try:

@@ -46,6 +46,8 @@ def test_memory_growth_errors_and_a_falling_frame_rate_fail():
     assert not r.passed and r.reasons == ["memory grew by 40.0 MB (more than 30)"]
     r, _ = judged(stats_log([250] * 12, fps=[30] * 6 + [20] * 6))
     assert not r.passed and r.reasons == ["the frame rate fell from 30.0 to 20.0 fps"]
+    r, _ = judged(stats_log([250, 250, 250, 250]))                    # 2 lines after the warm-up
+    assert r.reasons == ["fewer than 3 stats lines of the app after the warm-up of 20 s"]
     r, _ = judged(stats_log([250] * 8, errors=2) + "\napp: warning: tracking frame 3 failed: boom")
     r.app_problems = ["app: warning: tracking frame 3 failed: boom"]
     _judge(r, parse_args(["--minutes", "2", "--warmup", "20"]))
