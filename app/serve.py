@@ -83,6 +83,13 @@ def check_serve(host: str, port: int, tries: int = 20, timeout: float = 3.0) -> 
     raise ServeError(f"{host}: ports {port} to {p} are all in use; choose another with --port")
 
 
+def free_port(host: str = "127.0.0.1") -> int:
+    """A port nothing listens on at ``host`` now (the OS's choice), for tools and tests."""
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
 def page_urls(host: str, port: int) -> tuple[str, ...]:
     """The addresses a browser opens the page at: this machine's first; for a host meaning every
     interface, also each IPv4 address of this machine."""

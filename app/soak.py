@@ -31,6 +31,7 @@ from pathlib import Path
 
 from .browser import BrowserNotFound, find_chromium, launch
 from .process import AppExited, AppProcess
+from .serve import free_port
 
 PROG = "python -m app soak"
 STATS_RE = re.compile(r"app: stats: up ([\d.]+) s, ([\d.]+) fps, (\d+) frames, (\d+) notes, (\d+) errors, "
@@ -171,14 +172,6 @@ def renice_descendants(niceness: int, root: int | None = None, spare: int | None
     return set_threads
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 class _Tab:
     """A browser tab on the page; it enables sound once the page has loaded.
 
@@ -235,7 +228,7 @@ def soak(args: argparse.Namespace, say=print) -> SoakResult:
         fd, name = tempfile.mkstemp(prefix="app-soak-", suffix=".log")
         os.close(fd)
         log_path = Path(name)
-    port = args.port or _free_port()
+    port = args.port or free_port()
     app = AppProcess(["--source", args.source, "--port", port, "--no-local-sound", "--stats", "10"], log_path)
     try:
         url = app.url()

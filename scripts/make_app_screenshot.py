@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
 import sys
 import tempfile
 import time
@@ -33,15 +32,14 @@ def main(argv: list[str] | None = None) -> int:
 
     from app.browser import BrowserNotFound, find_chromium, launch
     from app.process import AppExited, AppProcess
+    from app.serve import free_port
 
     try:
         chromium = find_chromium()
     except BrowserNotFound as e:
         sys.exit(f"make_app_screenshot: error: {e}")
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     fd, log = tempfile.mkstemp(prefix="app-screenshot-", suffix=".log")
     os.close(fd)
     app = AppProcess(["--source", "synthetic", "--port", port, "--no-local-sound"], log)

@@ -1,6 +1,5 @@
 """Stand-ins for the app's tests: recordings, a tracker, a depthai camera queue, waiting."""
 
-import socket
 import time
 from datetime import timedelta
 from types import SimpleNamespace
@@ -49,12 +48,6 @@ def wait_for(cond, timeout=20.0):
             return True
         time.sleep(0.02)
     return False
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class FakeDepthMsg:

@@ -12,8 +12,9 @@ import pytest
 
 from app.browser_audio import LoggedNote, feed_html, sound_button_html
 from app.config import AppConfig, SourceConfig, WaterConfig
-from app.instrument import Instrument
 from app.camera import find_cameras
+from app.instrument import Instrument
+from app.serve import free_port
 from app.sound import LocalSound, load_samples, sound_paths
 from app.sources import DEMO_RECORDING, RecordingSource, SourceError, SyntheticSource, fit_depth, open_source
 from app.water import WaterSurface
@@ -21,7 +22,7 @@ from tracker.camera import Intrinsics, backproject, project
 from tracker.model import FINGERS
 
 from .conftest import ROOT
-from .fakes import FakeQueue, FakeTracker, camera_frames, free_port, oak_intrinsics, wait_for, write_recording
+from .fakes import FakeQueue, FakeTracker, camera_frames, oak_intrinsics, wait_for, write_recording
 
 
 # --------------------------------------------------------------------------- water

@@ -18,9 +18,9 @@ import pytest
 
 from app.browser import CHROMIUM_ARGS, BrowserNotFound, browser_required, find_chromium
 from app.process import AppProcess
+from app.serve import free_port
 
 from .conftest import ROOT
-from .fakes import free_port
 
 #: as a user's browser: audio only after a click (the sound button's)
 TEST_ARGS = [*CHROMIUM_ARGS, "--autoplay-policy=user-gesture-required"]

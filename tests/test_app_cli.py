@@ -7,14 +7,12 @@ import sys
 import time
 import urllib.request
 
-import numpy as np
 import pytest
 
 from app.process import AppProcess
-from tracker.camera import Intrinsics
-from tracker.io import RecordingMeta, RecordingWriter
-
+from app.serve import free_port
 from .conftest import ROOT, one_line_error
+from .fakes import write_recording
 
 #: depthai's device search made to report no device (or to hang), so that these tests mean the
 #: same on a machine with an OAK-D attached
@@ -30,22 +28,6 @@ def run_app(*args, timeout=60, patch: str = ""):
         [sys.executable, "-c", f"{patch}\nimport sys\nfrom app.__main__ import main\nsys.exit(main(sys.argv[1:]))",
          *map(str, args)]
     return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
-
-
-def small_recording(path, n=4):
-    K = Intrinsics.kinect_qvga()
-    meta = RecordingMeta(width=K.width, height=K.height, intrinsics=K, fps=30.0, hand="right",
-                         source="synthetic")
-    with RecordingWriter(path, meta) as w:
-        for i in range(n):
-            w.write(np.full((K.height, K.width), 800.0 + i, np.float32), t=i / 30)
-    return path
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_help():
@@ -77,7 +59,7 @@ def test_no_camera_attached_is_a_one_line_error_in_bounded_time():
 @pytest.mark.parametrize("host, why", [("192.0.2.1", "not an address of this machine"),
                                        ("999.1.1.1", "not a known host name or address")])
 def test_a_host_that_cannot_be_served_is_one_line_at_once(tmp_path, host, why):
-    rec = small_recording(tmp_path / "r")
+    rec = write_recording(tmp_path / "r")
     t0 = time.monotonic()
     res = run_app("--source", rec, "--host", host, "--no-local-sound", timeout=30)
     one_line_error(res, f"cannot serve the page: {host}", why)
@@ -85,7 +67,7 @@ def test_a_host_that_cannot_be_served_is_one_line_at_once(tmp_path, host, why):
 
 
 def test_a_port_in_use_moves_to_the_next_free_one(tmp_path):
-    rec = small_recording(tmp_path / "r")
+    rec = write_recording(tmp_path / "r")
     with socket.socket() as busy:
         busy.bind(("127.0.0.1", 0))
         busy.listen()
@@ -103,7 +85,7 @@ def test_a_port_in_use_moves_to_the_next_free_one(tmp_path):
 def test_every_interface_prints_the_addresses_to_open(tmp_path):
     from app.serve import local_ipv4_addresses
 
-    rec = small_recording(tmp_path / "r")
+    rec = write_recording(tmp_path / "r")
     port = free_port()
     with AppProcess(["--source", rec, "--host", "0.0.0.0", "--port", port, "--no-local-sound"],
                     tmp_path / "app.log") as app:

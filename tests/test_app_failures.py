@@ -229,7 +229,7 @@ def test_failures_show_on_the_page(tmp_path, make):
     from app.sound import sound_paths
     from app.ui import InstrumentUI, md_escape
 
-    from .fakes import free_port
+    from app.serve import free_port
 
     src = FlakySource(RecordingSource(write_recording(tmp_path / "r", n=5), loop=True),
                       fail_on=range(3, 10**6))

@@ -14,11 +14,12 @@ from app.config import AppConfig, RecordConfig
 from app.instrument import Instrument
 from app.process import AppProcess
 from app.recorder import Recorder, check_record_folder
+from app.serve import free_port
 from app.sources import DepthFrame, RawFrame, RecordingSource, SourceError
 from tracker.io import RecordingReader
 
 from .fakes import (K, FakeQueue, FakeTracker, camera_frames, distinct_frame, distinct_recording,
-                    frame_sources, free_port, oak_intrinsics, wait_for)
+                    frame_sources, oak_intrinsics, wait_for)
 
 
 class Src:

@@ -53,7 +53,6 @@ def test_nothing_reads_outside_the_repository():
 
 
 def test_the_conventions_name_every_key_and_label_of_the_code():
-    from app.recorder import Recorder  # noqa: F401 - the extra meta.json keys below are its own
     from tracker.camera import Intrinsics
     from tracker.io import RecordingMeta
     from tracker.model import ANGLE_NAMES, JOINT_NAMES, LABELS
