@@ -95,8 +95,8 @@ class Instrument:
         self._open_source = open_source
         self._factory = tracker_factory
         self.local_sound = local_sound
-        self.log = MessageLog(config.player.messages_kept)
-        self.recorder = Recorder(record, config.record, self.log.report) if record else None
+        self.messages = MessageLog(config.player.messages_kept)
+        self.recorder = Recorder(record, config.record, self.messages.report) if record else None
         self.sound_on = True
         self.volume = config.sound.volume
         self.sensitivity = config.gestures.sensitivity
@@ -195,7 +195,7 @@ class Instrument:
             self._snapshot = Snapshot(**{**self._snapshot.__dict__, **kw})
 
     def _report(self, level: str, text: str, status: str | None = None) -> None:
-        self.log.report(level, text)
+        self.messages.report(level, text)
         self._set(status=status or text)
 
     def _drop_tracker(self) -> None:
@@ -287,7 +287,7 @@ class Instrument:
             self._stop.wait(self.config.player.failure_pause_s)
         elif tracker_fault and not self._rebuilt:
             self._failures, self._rebuilt = 0, True
-            self.log.report("warning", f"{self._failures_text()}: restarting the tracker")
+            self.messages.report("warning", f"{self._failures_text()}: restarting the tracker")
             self._drop_tracker()
             try:
                 self._build_tracker(self._source)
@@ -312,7 +312,7 @@ class Instrument:
             self._report("error", f"stopped {name}: {reason}; no other source works, choose one",
                          status=f"stopped: {reason}")
         else:
-            self.log.report("warning", f"gave up {name}: {reason}; playing the {nxt} source instead")
+            self.messages.report("warning", f"gave up {name}: {reason}; playing the {nxt} source instead")
             with self._lock:
                 if self._request is None:        # a choice of the user's comes first
                     self._request = (nxt, False)
@@ -341,7 +341,7 @@ class Instrument:
         self.water.set_hand(source.hand)
         self._ended, self._pace, self._failures, self._rebuilt = False, None, 0, False
         self._frame_walls.clear()
-        self.log.report("info", f"playing {source.describe()}")
+        self.messages.report("info", f"playing {source.describe()}")
         self._set(source=source.describe(), status="playing", hand_found=False, pose=None,
                   points=None, model=self._tracker.model, frames=0, dropped=0)
 
@@ -379,7 +379,7 @@ class Instrument:
             try:
                 self.local_sound.play(note.index, note.velocity)
             except Exception as e:  # noqa: BLE001 - the page still plays it
-                self.log.report("warning", f"playing a note on this machine failed: {one_line(e)}")
+                self.messages.report("warning", f"playing a note on this machine failed: {one_line(e)}")
         with self._lock:
             self.note_count += 1
             self.notes.append(LoggedNote(self.note_count, note.index, note.velocity,

@@ -214,7 +214,7 @@ class Recorder:
             part.drops.append(Drop(part.frames, item.lost_before, "writer"))
         if raw.dropped_before:
             part.drops.append(Drop(part.frames, raw.dropped_before, "camera"))
-        part.writer.write(raw.data, t=raw.t - part.t0, raw=True)
+        part.writer.write(raw.data, t=raw.t - part.t0, raw=raw.data.dtype.kind in "ui")
         part.frames += 1
         now = time.monotonic()
         if now - self._meta_at > self.config.meta_every_s:

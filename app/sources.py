@@ -42,7 +42,9 @@ class SourceError(Exception):
 class RawFrame:
     """A frame as its source delivered it, before cropping and scaling: what ``--record`` writes."""
 
-    data: np.ndarray            # (H, W) uint16; data * unit_mm = depth in mm, 0 = no reading
+    #: (H, W) uint16 with data * unit_mm = depth in mm, or float mm (unit_mm 1) from a source
+    #: that renders, quantized only when written; 0 = no reading
+    data: np.ndarray
     unit_mm: float
     intrinsics: Intrinsics      # of ``data``
     t: float                    # on the source's clock (s)
@@ -211,10 +213,8 @@ class SyntheticSource(Source):
         depth = self._renderer.render(pose, with_points=False).depth_mm
         if self.noise:
             depth = self._noise.apply(depth, self._rng)
-        # recorded at 1 mm, as the recording format's default unit
-        stored = np.clip(np.round(np.nan_to_num(depth, nan=0.0)), 0, 65535).astype(np.uint16)
-        frame = DepthFrame(depth, t, self._i, truth=pose,
-                           delivered=[RawFrame(stored, 1.0, self.intrinsics, t)])
+        # recorded at 1 mm, the recording format's default unit (the writer rounds it)
+        frame = DepthFrame(depth, t, self._i, truth=pose, delivered=[RawFrame(depth, 1.0, self.intrinsics, t)])
         self._i += 1
         return frame
 

@@ -200,8 +200,8 @@ class InstrumentUI:
         if inst.note_count != self._last_notes:
             self._last_notes = inst.note_count
             self._push_feed()
-        if inst.log.seq != self._last_messages:
-            self._last_messages = inst.log.seq
+        if inst.messages.seq != self._last_messages:
+            self._last_messages = inst.messages.seq
             self.messages.content = self._messages_text()
         now = time.monotonic()
         if now - self._last_status > 0.5 or not inst.running:
@@ -241,7 +241,7 @@ class InstrumentUI:
         return "  \n".join(lines)
 
     def _messages_text(self) -> str:
-        shown = self.instrument.log.recent(self.config.ui.messages_shown)
+        shown = self.instrument.messages.recent(self.config.ui.messages_shown)
         marks = {"info": "·", "warning": "⚠", "error": "✖"}
         return "  \n".join(f"{marks.get(m.level, '·')} {time.strftime('%H:%M:%S', time.localtime(m.t))} "
                             f"{md_escape(m.line())}" for m in shown)
@@ -263,7 +263,7 @@ class InstrumentUI:
             try:
                 self.update(now - last)
             except Exception as e:  # noqa: BLE001 - a failed refresh must not stop the app
-                self.instrument.log.report("warning", f"refreshing the page failed: {one_line(e)}")
+                self.instrument.messages.report("warning", f"refreshing the page failed: {one_line(e)}")
             if stats_every and now >= next_stats:
                 next_stats = now + stats_every
                 log.info("%s", self.stats_line())

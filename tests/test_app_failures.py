@@ -45,7 +45,7 @@ def make():
 
 
 def warnings(inst):
-    return [m.line() for m in inst.log.recent() if m.level != "info"]
+    return [m.line() for m in inst.messages.recent() if m.level != "info"]
 
 
 @pytest.fixture

@@ -89,6 +89,23 @@ def test_the_sources_own_frames_are_recorded_at_their_resolution_and_unit(tmp_pa
     assert np.allclose(rec.timestamps, src.timestamps)
 
 
+def test_the_synthetic_hand_is_recorded_at_1_mm(tmp_path):
+    from app.sources import SyntheticSource
+
+    inst = Instrument(AppConfig(), lambda spec: None, tracker_factory=FakeTracker, record=tmp_path / "take")
+    inst.start(SyntheticSource(noise=False))
+    assert wait_for(lambda: inst.snapshot().frames >= 3, 30)
+    inst.stop()
+    rec = RecordingReader(tmp_path / "take")
+    assert len(rec) >= 3 and (rec.meta.width, rec.meta.depth_unit_mm, rec.meta.source) == (320, 1.0, "synthetic")
+    again = SyntheticSource(noise=False)                 # the same first frame, rendered again
+    try:
+        first = again.read().depth_mm
+    finally:
+        again.close()
+    assert np.array_equal(rec.depth_raw(0), np.round(first).astype(np.uint16)) and (first > 0).mean() > 0.05
+
+
 def test_camera_frames_are_all_recorded_and_its_drops_counted(tmp_path):
     seqs = [0, 1, 2, 5, 6, 10]                       # the device queue lost 3, 4 and 7, 8, 9
     cam = CameraSource(FakeQueue(camera_frames(seqs)), oak_intrinsics, "OAK-D camera FAKE")
@@ -107,7 +124,7 @@ def test_camera_frames_are_all_recorded_and_its_drops_counted(tmp_path):
     assert meta["drops"] == [{"before_frame": 3, "count": 2, "cause": "camera"},
                              {"before_frame": 5, "count": 3, "cause": "camera"}]
     assert "recorded 6 frames to" in inst.recorder.status().text() and "5 dropped" in inst.recorder.status().text()
-    assert any("5 dropped" in m.text for m in inst.log.recent())
+    assert any("5 dropped" in m.text for m in inst.messages.recent())
 
 
 def test_a_writer_that_falls_behind_drops_and_counts(tmp_path, monkeypatch):
@@ -157,7 +174,7 @@ def test_a_change_of_source_records_into_a_new_folder(tmp_path):
     assert second.meta.extra["recorded_from"].startswith(f"recording {b}")
     assert (tmp_path / "take-2" / "mine.txt").read_text() == "mine"
     assert any(m.text.startswith(f"the source changed: writing recording {b}") and "take-3" in m.text
-               and "4 frames kept in" in m.text for m in inst.log.recent())
+               and "4 frames kept in" in m.text for m in inst.messages.recent())
 
 
 class Disk:
