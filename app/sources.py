@@ -213,8 +213,10 @@ class SyntheticSource(Source):
         depth = self._renderer.render(pose, with_points=False).depth_mm
         if self.noise:
             depth = self._noise.apply(depth, self._rng)
-        # recorded at 1 mm, the recording format's default unit (the writer rounds it)
-        frame = DepthFrame(depth, t, self._i, truth=pose, delivered=[RawFrame(depth, 1.0, self.intrinsics, t)])
+        # recorded at 1 mm, the recording format's default unit (the writer rounds it); a copy,
+        # as the writer thread reads it while the tracker has the frame
+        frame = DepthFrame(depth, t, self._i, truth=pose,
+                           delivered=[RawFrame(depth.copy(), 1.0, self.intrinsics, t)])
         self._i += 1
         return frame
 
