@@ -130,6 +130,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         p.error("--minutes must be positive, --tabs at least 1, and 0 < MIN <= MAX for --tab-life")
     if args.warmup >= args.minutes * 60:
         p.error(f"--warmup ({args.warmup:g} s) must be shorter than the soak ({args.minutes:g} min)")
+    for option, path in (("--json", args.json), ("--log", args.log)):
+        if path and not Path(path).resolve().parent.is_dir():
+            p.error(f"{option} {path}: folder {Path(path).parent} does not exist")   # not after 20 min
     return args
 
 

@@ -58,6 +58,9 @@ def test_bad_soak_arguments_are_one_line(capsys):
     with pytest.raises(SystemExit):
         parse_args(["--minutes", "1", "--warmup", "60"])
     assert "--warmup (60 s) must be shorter than the soak (1 min)" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        parse_args(["--json", "/nonexistent/dir/soak.json"])
+    assert "--json /nonexistent/dir/soak.json: folder /nonexistent/dir does not exist" in capsys.readouterr().err
     assert renice_descendants(0) == 0
 
 
