@@ -23,6 +23,8 @@ import trimesh
 from .browser_audio import feed_html, sound_button_html
 from .config import NOTE_NAMES, AppConfig
 from .instrument import Instrument
+from .messages import one_line
+from .process import rss_mb
 
 log = logging.getLogger("app")
 
@@ -41,6 +43,11 @@ POOL_R = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 def pool_to_camera(p: np.ndarray) -> np.ndarray:
     """Pool coordinates (x, y, height) in units of the pool's side -> camera frame (m)."""
     return POOL_CENTER + POOL_SIDE * (np.asarray(p, float) @ POOL_R.T)
+
+
+def md_escape(text: str) -> str:
+    """``text`` shown as it is in markdown (paths and messages hold _ and *)."""
+    return "".join("\\" + c if c in "\\`*_[]<>|~" else c for c in str(text))
 
 
 class InstrumentUI:
@@ -62,7 +69,9 @@ class InstrumentUI:
         self.sources = sources
         self._last_frames = -1
         self._last_notes = -1
+        self._last_messages = -1
         self._last_status = 0.0
+        self._started = time.monotonic()
         self._stop = False
         self._build_scene()
         self._build_panel(initial, wav_paths, loop)
@@ -115,6 +124,7 @@ class InstrumentUI:
         g.add_html(sound_button_html(wav_paths))
         self.feed = g.add_html(feed_html([], inst.sound_on, inst.volume, self.config.ui.log_lines))
         self.status = g.add_markdown("starting ...")
+        self.messages = g.add_markdown("")
         tabs = g.add_tab_group()
         with tabs.add_tab("Play"):
             self.sound = g.add_checkbox("Sound", inst.sound_on,
@@ -190,8 +200,11 @@ class InstrumentUI:
         if inst.note_count != self._last_notes:
             self._last_notes = inst.note_count
             self._push_feed()
+        if inst.messages.seq != self._last_messages:
+            self._last_messages = inst.messages.seq
+            self.messages.content = self._messages_text()
         now = time.monotonic()
-        if now - self._last_status > 0.5:
+        if now - self._last_status > 0.5 or not inst.running:
             self._last_status = now
             self.status.content = self._status_text(snap)
 
@@ -212,25 +225,48 @@ class InstrumentUI:
             self.points.visible = False
 
     def _status_text(self, snap) -> str:
+        inst = self.instrument
         t = snap.timing_ms
         stages = " · ".join(f"{k} {t[k]:.0f}" for k in ("detect", "parse", "fingertips", "pose")
                             if k in t)
         hand = "hand tracked" if snap.hand_found else "no hand"
+        status = snap.status if inst.running else "stopped: the playing thread is not running"
         clients = len(self.server.get_clients())
-        return (f"**{snap.fps:.1f} fps** · {hand} · {snap.status}  \n"
-                f"tracker ms: {stages or '-'} · total {t.get('total', 0):.0f}  \n"
-                f"source: {snap.source} · {clients} tab{'s' if clients != 1 else ''} open")
+        lines = [f"**{snap.fps:.1f} fps** · {hand} · {md_escape(status)}",
+                 f"tracker ms: {stages or '-'} · total {t.get('total', 0):.0f}",
+                 f"source: {md_escape(snap.source)} · {clients} tab{'s' if clients != 1 else ''} open"
+                 + (f" · {snap.dropped} frames dropped by the source" if snap.dropped else "")]
+        if inst.recorder is not None:
+            lines.append(md_escape(inst.recorder.status().text()))
+        return "  \n".join(lines)
 
-    def run(self) -> None:
-        """Refresh at ``update_hz`` until :meth:`close` (or Ctrl-C)."""
+    def _messages_text(self) -> str:
+        shown = self.instrument.messages.recent(self.config.ui.messages_shown)
+        marks = {"info": "·", "warning": "⚠", "error": "✖"}
+        return "  \n".join(f"{marks.get(m.level, '·')} {time.strftime('%H:%M:%S', time.localtime(m.t))} "
+                            f"{md_escape(m.line())}" for m in shown)
+
+    def stats_line(self) -> str:
+        """One line of figures for ``--stats`` (parsed by :mod:`app.soak`)."""
+        inst, snap = self.instrument, self.instrument.snapshot()
+        return (f"stats: up {time.monotonic() - self._started:.1f} s, {snap.fps:.1f} fps, "
+                f"{inst.frames_played} frames, {inst.note_count} notes, {inst.errors} errors, "
+                f"{len(self.server.get_clients())} tabs, rss {rss_mb():.1f} MB")
+
+    def run(self, stats_every: float | None = None) -> None:
+        """Refresh at ``update_hz`` until :meth:`close` (or Ctrl-C); log :meth:`stats_line`
+        every ``stats_every`` seconds if given."""
         period = 1.0 / self.config.ui.update_hz
-        last = time.monotonic()
+        last = next_stats = time.monotonic()
         while not self._stop:
             now = time.monotonic()
             try:
                 self.update(now - last)
             except Exception as e:  # noqa: BLE001 - a failed refresh must not stop the app
-                log.debug("UI refresh failed: %s", e)
+                self.instrument.messages.report("warning", f"refreshing the page failed: {one_line(e)}")
+            if stats_every and now >= next_stats:
+                next_stats = now + stats_every
+                log.info("%s", self.stats_line())
             last = now
             time.sleep(max(0.0, period - (time.monotonic() - now)))
 

@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Screenshot of the app playing (``docs/app.png``): the synthetic hand, in headless Chromium.
 
-Starts ``python -m app --source synthetic`` on a free port, opens it with Playwright and
-Debian's ``/usr/bin/chromium`` (no browser download), enables sound, waits for a few notes and
-shoots the page a moment after one, while its oscillator glows and the water ripples.
+Starts ``python -m app --source synthetic`` on a free port, opens it with Playwright and the
+system's Chromium (:func:`app.browser.find_chromium`; no browser download), enables sound, waits
+for a few notes and shoots the page a moment after one, while its oscillator glows and the water
+ripples.
 
 Usage: python scripts/make_app_screenshot.py [--out docs/app.png] [--notes 4]
 """
@@ -12,17 +13,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
-import signal
-import socket
-import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync"]
+sys.path.insert(0, str(ROOT))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -33,23 +30,28 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from playwright.sync_api import sync_playwright
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    log = Path("/tmp") / f"app-screenshot-{port}.log"
-    env = {**os.environ, "PYOPENGL_PLATFORM": "egl"}
-    with open(log, "w") as f:
-        proc = subprocess.Popen([sys.executable, "-m", "app", "--source", "synthetic", "--port", str(port),
-                                 "--no-local-sound"], cwd=ROOT, env=env, stdout=f, stderr=subprocess.STDOUT)
+    from app.browser import BrowserNotFound, find_chromium, launch
+    from app.process import AppExited, AppProcess
+    from app.serve import free_port
+
     try:
-        while not re.search(r"open http://", log.read_text()):
-            if proc.poll() is not None:
-                sys.exit(f"the app exited: {log.read_text()}")
-            time.sleep(0.2)
+        chromium = find_chromium()
+    except BrowserNotFound as e:
+        sys.exit(f"make_app_screenshot: error: {e}")
+
+    port = free_port()
+    fd, log = tempfile.mkstemp(prefix="app-screenshot-", suffix=".log")
+    os.close(fd)
+    app = AppProcess(["--source", "synthetic", "--port", port, "--no-local-sound"], log)
+    try:
+        try:
+            url = app.url()
+        except AppExited as e:
+            sys.exit(f"make_app_screenshot: error: {e}")
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=ARGS)
+            browser = launch(p, chromium)
             page = browser.new_page(viewport={"width": 1400, "height": 820})
-            page.goto(f"http://127.0.0.1:{port}")
+            page.goto(url)
             page.wait_for_selector("#wo-sound-btn", timeout=60_000)
             page.click("#wo-sound-btn")
             for close in page.locator(".mantine-Notification-closeButton").all():
@@ -65,8 +67,7 @@ def main(argv: list[str] | None = None) -> int:
                 time.sleep(0.25)
             browser.close()
     finally:
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(timeout=20)
+        app.stop()
     print(f"wrote {args.out}")
     return 0
 

@@ -1,7 +1,6 @@
 """The instrument's parts: water, sounds, sources, recording, the engine, the page and the CLI."""
 
 import logging
-import socket
 import subprocess
 import sys
 import time
@@ -13,33 +12,17 @@ import pytest
 
 from app.browser_audio import LoggedNote, feed_html, sound_button_html
 from app.config import AppConfig, SourceConfig, WaterConfig
+from app.camera import find_cameras
 from app.instrument import Instrument
-from app.recorder import FrameRecorder, check_record_folder
+from app.serve import free_port
 from app.sound import LocalSound, load_samples, sound_paths
-from app.sources import (DEMO_RECORDING, RecordingSource, SourceError, SyntheticSource, fit_depth,
-                         find_cameras, open_source)
+from app.sources import DEMO_RECORDING, RecordingSource, SourceError, SyntheticSource, fit_depth, open_source
 from app.water import WaterSurface
 from tracker.camera import Intrinsics, backproject, project
-from tracker.io import RecordingMeta, RecordingReader, RecordingWriter
-from tracker.model import FINGERS, HandModel
+from tracker.model import FINGERS
 
-from .conftest import ROOT, one_line_error
-
-K = Intrinsics.kinect_qvga()
-
-
-def write_recording(path, n=5, K=K):
-    meta = RecordingMeta(width=K.width, height=K.height, intrinsics=K, fps=30.0, hand="right",
-                         source="synthetic")
-    with RecordingWriter(path, meta) as w:
-        for i in range(n):
-            w.write(np.full((K.height, K.width), 800.0 + i, np.float32), t=i / 30)
-    return path
-
-
-def run_app(*args, timeout=60):
-    return subprocess.run([sys.executable, "-m", "app", *map(str, args)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout)
+from .conftest import ROOT
+from .fakes import FakeQueue, FakeTracker, camera_frames, oak_intrinsics, wait_for, write_recording
 
 
 # --------------------------------------------------------------------------- water
@@ -156,12 +139,23 @@ def test_local_sound_mixes_notes_in_the_callback(monkeypatch):
 
 # --------------------------------------------------------------------------- sources
 
-def test_no_camera_search_is_bounded(monkeypatch):
+def no_camera(monkeypatch):
+    """depthai's device search reports nothing attached, as on a machine without an OAK-D (the
+    tests below then mean the same with one attached)."""
+    import depthai as dai
+
+    monkeypatch.setattr(dai.Device, "getAllAvailableDevices", staticmethod(lambda: []))
+
+
+def test_the_camera_search_is_bounded(monkeypatch):
     import depthai as dai
 
     t0 = time.monotonic()
-    assert find_cameras(3.0) == []                  # nothing attached here
+    assert isinstance(find_cameras(3.0), list)      # whatever is attached here
     assert time.monotonic() - t0 < 3.5
+    no_camera(monkeypatch)
+    with pytest.raises(SourceError, match=r"no OAK-D camera found \(no device attached\)"):
+        open_source("camera")
 
     def hang():
         time.sleep(30)
@@ -174,7 +168,8 @@ def test_no_camera_search_is_bounded(monkeypatch):
         open_source("camera", config=SourceConfig(camera_search_s=0.5))
 
 
-def test_default_source_falls_back_to_the_demo_recording():
+def test_default_source_falls_back_to_the_demo_recording(monkeypatch):
+    no_camera(monkeypatch)
     t0 = time.monotonic()
     src = open_source(None, config=SourceConfig(camera_search_s=1.0))
     assert time.monotonic() - t0 < 5
@@ -183,6 +178,32 @@ def test_default_source_falls_back_to_the_demo_recording():
     assert len(src.reader) > 90 and src.reader.meta.extra["notes"]
     size = sum(p.stat().st_size for p in DEMO_RECORDING.rglob("*") if p.is_file())
     assert size < 1.5e6
+
+
+def test_camera_source_reads_a_device_queue():
+    from app.camera import CameraSource
+
+    queue = FakeQueue(camera_frames([7, 8]))
+    cam = CameraSource(queue, oak_intrinsics, "OAK-D camera FAKE")
+    assert (cam.intrinsics.width, cam.intrinsics.height) == (320, 240)
+    first = cam.read()                                  # both queued frames at once
+    assert [r.data[0, 0] for r in first.delivered] == [607, 608] and first.t == pytest.approx(1 / 30, abs=1e-5)
+    assert all(r.data.shape == (400, 640) and r.data.dtype == np.uint16 and r.unit_mm == 1.0
+               and r.intrinsics == oak_intrinsics(640, 400) for r in first.delivered)
+    _, K2 = fit_depth(np.zeros((400, 640), np.float32), oak_intrinsics(640, 400), 320, 240)
+    assert first.depth_mm.shape == (240, 320) and np.all(first.depth_mm == 608) and cam.intrinsics == K2
+    queue.messages = camera_frames([11])                # the device queue lost 9 and 10
+    later = cam.read()
+    assert later.delivered[0].dropped_before == 2 and cam.dropped == 2 and later.index == 1
+    assert later.t == pytest.approx(4 / 30, abs=1e-5)
+    with pytest.raises(SourceError, match=r"the OAK-D camera sent no frame for 2 s \(unplugged\?\)"):
+        cam.read()
+    queue.fail = RuntimeError("Communication exception (X_LINK_ERROR)")
+    with pytest.raises(SourceError, match=r"the OAK-D camera stopped \(Communication exception \(X_LINK_ERROR\)\)"):
+        cam.read()
+    closed = []
+    CameraSource(FakeQueue(), oak_intrinsics, "x", on_close=lambda: closed.append(1)).close()
+    assert closed == [1]
 
 
 def test_bad_recording_paths_are_one_line_errors(tmp_path):
@@ -241,64 +262,30 @@ def test_synthetic_source_renders_a_noisy_hand():
         src.close()
 
 
-# --------------------------------------------------------------------------- recording
-
-def test_record_folder_never_overwrites(tmp_path):
-    (tmp_path / "full").mkdir()
-    (tmp_path / "full" / "mine.txt").write_text("mine")
-    with pytest.raises(ValueError, match="not empty"):
-        check_record_folder(tmp_path / "full")
-    with pytest.raises(ValueError, match="does not exist"):
-        check_record_folder(tmp_path / "no" / "such")
-    r = FrameRecorder(tmp_path / "take")
-    src = SimpleNamespace(intrinsics=K, fps=30.0, hand="right", kind="camera", name="OAK-D camera x")
-    for i in range(3):
-        r.write(src, np.full((240, 320), 700.0 + i, np.float32), t=5.0 + i / 30)
-    r.close()
-    rec = RecordingReader(tmp_path / "take")
-    assert len(rec) == 3 and rec.meta.source == "oak-d"
-    assert rec.timestamps[0] == 0.0 and rec.depth_mm(2)[0, 0] == 702.0
-
-
 # --------------------------------------------------------------------------- the engine
-
-class FakeTracker:
-    """Hand states from the synthetic source's own performance (no depth processing)."""
-
-    def __init__(self, K, hand, perf=None):
-        self.K, self.model, self.perf, self.frames = K, HandModel(), perf, 0
-
-    def update(self, depth, t=None):
-        self.frames += 1
-        if self.perf is None:
-            return SimpleNamespace(hand_found=False, pose=None, fingertips={}, model_fingertips={},
-                                   points=None, timing_ms={"total": 1.0})
-        pose = self.perf.pose_at(t % self.perf.duration)
-        tips = self.model.forward(pose).fingertips
-        d = {f: tips[i] for i, f in enumerate(FINGERS)}
-        return SimpleNamespace(hand_found=True, pose=pose, fingertips=d, model_fingertips=d,
-                               points=tips, timing_ms={"detect": 1.0, "total": 2.0})
-
-
-def wait_for(cond, timeout=20.0):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        if cond():
-            return True
-        time.sleep(0.02)
-    return False
-
 
 def test_a_recording_that_ends_stops_cleanly(tmp_path):
     rec = write_recording(tmp_path / "r", n=6)
-    inst = Instrument(AppConfig(), lambda spec: RecordingSource(spec, loop=False),
-                      tracker_factory=lambda K, hand: FakeTracker(K, hand))
+    opened, trackers = [], []
+
+    def opener(spec):
+        opened.append(spec)
+        return RecordingSource(spec, loop=False)
+
+    def factory(K, hand):
+        trackers.append(FakeTracker(K, hand))
+        return trackers[-1]
+
+    inst = Instrument(AppConfig(), opener, tracker_factory=factory)
     inst.start(RecordingSource(rec, loop=False))
     assert wait_for(lambda: inst.snapshot().status.startswith("ended"))
     assert inst.snapshot().frames == 6 and inst._thread.is_alive()
-    inst.request_source(str(rec))                   # choosing it again plays it again
-    assert wait_for(lambda: inst.snapshot().frames == 6 and inst.snapshot().status == "playing"
-                    or inst.snapshot().status.startswith("ended"))
+    assert [t.frames for t in trackers] == [6]
+    inst.request_source(str(rec))                   # choosing it again plays it again ...
+    assert wait_for(lambda: len(trackers) == 2 and trackers[1].frames == 6
+                    and inst.snapshot().status.startswith("ended"))
+    assert opened == [str(rec)]                     # ... from its first frame, every frame once
+    assert inst.snapshot().frames == 6 and [t.frames for t in trackers] == [6, 6]
     inst.stop()
     assert not inst._thread.is_alive()
 
@@ -357,12 +344,6 @@ def test_an_unavailable_source_keeps_the_current_one(tmp_path):
 
 # --------------------------------------------------------------------------- the page
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_page_builds_and_updates_without_a_browser():
     import viser
 
@@ -398,31 +379,3 @@ def test_browser_audio_html_runs_no_script():
     feed = feed_html(notes, True, 0.8)
     assert 'data-seq="3"' in feed and 'data-events="1:0:0.500,2:1:0.500,3:2:0.500"' in feed
     assert feed.count('class="wo-note"') == 3
-
-
-# --------------------------------------------------------------------------- the command line
-
-def test_help():
-    res = run_app("--help")
-    assert res.returncode == 0
-    for word in ("--source", "--host", "--port", "--record", "--loop", "127.0.0.1", "8080"):
-        assert word in res.stdout
-
-
-def test_cli_errors_are_one_line(tmp_path):
-    one_line_error(run_app("--source", tmp_path / "nope"), "nope", "does not exist")
-    (tmp_path / "notes").mkdir()
-    (tmp_path / "notes" / "a.txt").write_text("x")
-    one_line_error(run_app("--source", tmp_path / "notes"), "not a recording")
-    one_line_error(run_app("--source", "synthetic", "--record", tmp_path / "notes"), "not empty")
-    assert (tmp_path / "notes" / "a.txt").read_text() == "x"
-    one_line_error(run_app("--port", "0"), "--port")
-    (tmp_path / "bad").mkdir()
-    (tmp_path / "bad" / "meta.json").write_text("{oops")
-    one_line_error(run_app("--source", tmp_path / "bad"), "meta.json", "malformed")
-
-
-def test_no_camera_attached_is_a_one_line_error_in_bounded_time():
-    t0 = time.monotonic()
-    one_line_error(run_app("--source", "camera"), "no OAK-D camera found (no device attached)")
-    assert time.monotonic() - t0 < 20
