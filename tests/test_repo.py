@@ -46,8 +46,7 @@ def test_nothing_reads_outside_the_repository():
         text, rel = p.read_text(errors="replace"), str(p.relative_to(ROOT))
         if p.name != "test_repo.py" and "../shared" in text:
             outside.append(rel)
-        # the tracker's docstrings still say "DESIGN.md" for docs/conventions.md
-        if p.name != "test_repo.py" and "DESIGN.md" in text and not rel.startswith("tracker/"):
+        if p.name != "test_repo.py" and "DESIGN.md" in text:
             design.append(rel)
     assert outside == [] and design == []
 

@@ -263,7 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _Parser(prog="python -m tracker", description=(
         "Markerless hand tracker for depth cameras (Liang et al. 2013). Recordings are folders "
-        "in the format of DESIGN.md (meta.json, depth/NNNNNN.png, ...)."))
+        "in the format of docs/conventions.md (meta.json, depth/NNNNNN.png, ...)."))
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
 
     s = sub.add_parser("synth", help="render a synthetic sequence with ground truth",
@@ -299,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("track", help="track a recording and write the track output",
                        description="Track every frame of a recording (any resolution) and write "
-                       "one JSON line per frame (DESIGN.md's track output). Unreadable frames are "
+                       "one JSON line per frame (the track output of docs/conventions.md). Unreadable frames are "
                        "reported and skipped.")
     s.add_argument("rec", metavar="REC", help="recording folder")
     s.add_argument("--out", required=True, metavar="FILE.jsonl", help="track output to write")

@@ -1,6 +1,6 @@
 """Pinhole intrinsics and depth <-> point conversions in the paper's camera frame.
 
-Camera frame (DESIGN.md): right-handed, X right, Y up, Z toward the viewer, so every point in
+Camera frame (docs/conventions.md): right-handed, X right, Y up, Z toward the viewer, so every point in
 front of the camera has z < 0. Pixel (u, v) has u to the right, v down, origin at the centre of
 the top-left pixel. Depth images store millimetres along the optical axis; code uses metres.
 """
@@ -62,7 +62,7 @@ def project(points: np.ndarray, K: Intrinsics) -> np.ndarray:
 def backproject(u: np.ndarray, v: np.ndarray, depth_m: np.ndarray, K: Intrinsics) -> np.ndarray:
     """Points (..., 3) of pixels (u, v) with depth ``depth_m`` metres along the optical axis.
 
-    DESIGN.md: x = (u - cx) d / fx, y = -(v - cy) d / fy, z = -d.
+    docs/conventions.md: x = (u - cx) d / fx, y = -(v - cy) d / fy, z = -d.
     """
     d = np.asarray(depth_m, dtype=np.float64)
     x = (np.asarray(u, dtype=np.float64) - K.cx) * d / K.fx

@@ -1,4 +1,4 @@
-"""Tracking a recording to the track output, and the metrics of DESIGN.md against the truth."""
+"""Tracking a recording to the track output, and the metrics of docs/conventions.md against the truth."""
 
 from __future__ import annotations
 
@@ -137,7 +137,7 @@ def frame_errors(track: dict, truth: dict) -> dict | None:
 
 
 def summarize(per_frame: list[dict | None], frames: int) -> dict:
-    """The DESIGN.md metrics over a sequence from :func:`frame_errors` of each frame."""
+    """The docs/conventions.md metrics over a sequence from :func:`frame_errors` of each frame."""
     ok = [e for e in per_frame if e is not None]
     res = {"frames": frames, "tracked_pct": 100.0 * len(ok) / max(frames, 1)}
     if not ok:

@@ -1,7 +1,7 @@
 """The 27-DOF hand model of the paper's section 4: skeleton, constraints, kinematics, skin.
 
 The skeleton is a tree rooted at the wrist with 20 joints below it (15 articulations and the 5
-fingertips); its pose has 6 global DOF (palm centre and ZYX Euler angles, DESIGN.md) and 21 local
+fingertips); its pose has 6 global DOF (palm centre and ZYX Euler angles, docs/conventions.md) and 21 local
 angles, reduced to 15 free ones by the dynamic coupling of the assets table. Beyond the paper,
 two wrist angles (``wrist_flex``, ``wrist_dev``) turn the forearm about the wrist joint, so a
 bent wrist no longer turns the palm; the global rotation stays the palm's. The skin is a set of
@@ -167,14 +167,14 @@ class Pose:
         return {n: float(np.degrees(a)) for n, a in zip(ANGLE_NAMES, self.angles)}
 
     def to_json(self) -> dict:
-        """The DESIGN.md pose keys (degrees in JSON)."""
+        """The docs/conventions.md pose keys (degrees in JSON)."""
         return {"palm_center": [float(x) for x in self.palm_center],
                 "global_rotation_deg": [float(x) for x in np.degrees(self.rotation)],
                 "angles_deg": self.angles_deg()}
 
     @classmethod
     def from_json(cls, obj: dict) -> "Pose":
-        """Parse the DESIGN.md pose keys; missing angles mean 0. Raises ValueError on bad keys."""
+        """Parse the docs/conventions.md pose keys; missing angles mean 0. Raises ValueError on bad keys."""
         try:
             center = np.asarray(obj.get("palm_center", [0.0, 0.0, -0.55]), dtype=float)
             rot = np.asarray(obj.get("global_rotation_deg", [0.0, 0.0, 0.0]), dtype=float)
@@ -237,7 +237,7 @@ class HandShape:
         return self.scale * dict(self.finger_scale).get(finger, 1.0)
 
     def to_json(self) -> dict:
-        """The DESIGN.md hand-shape keys: ``{"scale": s, "finger_scale": {finger: k}}``."""
+        """The docs/conventions.md hand-shape keys: ``{"scale": s, "finger_scale": {finger: k}}``."""
         k = dict(self.finger_scale)
         return {"scale": float(self.scale), "finger_scale": {f: float(k.get(f, 1.0)) for f in FINGERS}}
 

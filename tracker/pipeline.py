@@ -34,7 +34,7 @@ STAGES = ("detect", "parse", "fingertips", "pose", "refine", "fit", "shape")
 
 @dataclass
 class HandState:
-    """What the tracker knows after one frame (the track output of DESIGN.md, plus arrays)."""
+    """What the tracker knows after one frame (the track output of docs/conventions.md, plus arrays)."""
 
     frame: int
     t: float
@@ -56,7 +56,7 @@ class HandState:
     fitted: dict = field(default_factory=dict)    # what the pose stage fitted each finger to
 
     def to_json(self) -> dict:
-        """One line of the track output (DESIGN.md)."""
+        """One line of the track output (docs/conventions.md)."""
         def vec(x):
             return None if x is None else [float(c) for c in x]
         out = {"frame": self.frame, "t": float(self.t), "hand_found": self.hand_found}

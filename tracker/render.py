@@ -72,7 +72,7 @@ class Rendering:
     """What the model generates for one pose."""
 
     depth_mm: np.ndarray   # (H, W) float32, millimetres along the optical axis, 0 = nothing
-    labels: np.ndarray     # (H, W) uint8 part labels (DESIGN.md), 0 = background
+    labels: np.ndarray     # (H, W) uint8 part labels (docs/conventions.md), 0 = background
     points: np.ndarray     # (N, 3) back-projected hand pixels (labels > 0), metres
     pixels: np.ndarray     # (N, 2) their (row, column)
 

@@ -3,7 +3,7 @@
 Each sequence is a list of :class:`~tracker.model.Pose`, smooth in time (minimum-jerk blends
 between key poses), inside the static limits and, for the global rotation, inside the ranges of
 the paper's eq. (1). :func:`render_sequence` renders any pose list to a recording with a
-``labels/`` folder and a ``gt.jsonl`` holding the track-output keys of DESIGN.md.
+``labels/`` folder and a ``gt.jsonl`` holding the track-output keys of docs/conventions.md.
 
 The noise model imitates a Kinect-class structured-light sensor: depth quantized in disparity
 (step growing with z^2), axial noise growing with distance (Nguyen et al. 2012), missing pixels
@@ -231,7 +231,7 @@ def fingertip_visibility(tips_px: np.ndarray, tip_depth_mm: np.ndarray, r: Rende
 
 def ground_truth(frame: int, t: float, pose: Pose, model: HandModel, r: Rendering,
                  K: Intrinsics) -> dict:
-    """One gt.jsonl object: the track-output keys of DESIGN.md, plus ``joints``."""
+    """One gt.jsonl object: the track-output keys of docs/conventions.md, plus ``joints``."""
     kin = model.forward(pose)
     tips = kin.fingertips
     px = project(tips, K)
@@ -279,7 +279,7 @@ def render_sequence(poses: list[Pose], out: str | Path, shape: HandShape = HandS
 
 
 def read_poses(path: str | Path) -> list[Pose]:
-    """Poses from a JSON-lines file (DESIGN.md pose keys); ValueError names the bad line."""
+    """Poses from a JSON-lines file (docs/conventions.md pose keys); ValueError names the bad line."""
     import json
 
     from .model import limit_violations

@@ -35,7 +35,7 @@ def depth_image(depth_mm: np.ndarray, near_mm: float | None = None,
 
 
 def label_image(labels: np.ndarray) -> np.ndarray:
-    """RGB picture of a part-label image (DESIGN.md labels), background white."""
+    """RGB picture of a part-label image (docs/conventions.md labels), background white."""
     rgb = _PALETTE[np.asarray(labels, dtype=np.uint8)]
     rgb[labels == 0] = 255
     return rgb
