@@ -269,3 +269,23 @@ def test_sr305_gestures_tips_and_calibration(tmp_path):
                          capture_output=True, text=True)
     assert bad.returncode == 1 and "none.json: cannot read" in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,least", [("sr305-open-hand", 8), ("sr305-gestures", 10)])
+def test_a_fresh_tracker_starts_on_the_hand_not_the_body(name, least):
+    """Each real frame given alone to a fresh tracker (a user who starts the app with the hand
+    up): in six gesture frames the person's belly is nearer than the hand and the detector
+    alone takes it; the start tries the frame's other plausible objects and keeps the one the
+    model explains best (measured: 8 of 8 and 10 of 11 frames on the hand, was 8 and 5)."""
+    from tests.conftest import REAL_DATA
+
+    rec = RecordingReader(REAL_DATA / name)
+    ann = json.loads((REAL_DATA / name / "annotations.json").read_text())["frames"]
+    on_hand = 0
+    for i in range(len(rec)):
+        with Tracker(rec.intrinsics) as tr:
+            s = tr.update(rec.depth_mm(i))
+        palm = np.array(ann[str(i)]["palm_center"])
+        on_hand += s.hand_found and np.hypot(*(s.detection.palm_px * 2 - palm)) < 30
+    assert on_hand >= least

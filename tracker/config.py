@@ -371,6 +371,9 @@ class TrackerConfig:
     #: ... or when more than this many seconds passed since the last tracked frame (frames
     #: taken far apart are not a video)
     restart_gap_s: float = 0.25
+    #: a start tries this many detected objects (the detection's, then the frame's other
+    #: plausible ones): a body nearer than the hand; the best fit is kept
+    start_detections: int = 3
     #: parse-fingertips-pose passes on a (re)starting frame, from the open-hand guess
     init_passes: int = 2
     #: share of the last frame-to-frame change of the global pose added to the reference

@@ -327,22 +327,61 @@ class HandDetector:
         out.update(ok=True, why="")
         return out
 
-    def _detect(self, d: np.ndarray, prediction: np.ndarray | None) -> Detection:
-        cfg, K = self.cfg, self.K
+    def _candidates(self, d: np.ndarray, prediction: np.ndarray | None):
+        """The frame's objects (nearest first), their palms, z0, and the index of the hand
+        (None, with the reason, when there is none)."""
+        cfg = self.cfg
         valid = (d > 0) & (d < cfg.max_depth_m * 1e3)
         if valid.sum() < 20:
-            return Detection(False, "no depth readings within range")
+            return [], [], 0.0, None, "no depth readings within range"
         objects, z0, why, step = self._objects(d, valid)
         if not objects:
-            return Detection(False, why)
+            return [], [], 0.0, None, why
         # the hand: the object holding the predicted palm, else the nearest hand-like object,
         # else the nearest object with a plausible palm
         objects = [self._grow(d, valid, step, c) for c in objects]
         palms = [self._palm(d, box, obj, prediction) for box, obj in objects]
         choice = self._choose(objects, palms, prediction)
+        return objects, palms, z0, choice, "" if choice is not None else palms[0]["why"]
+
+    def _detect(self, d: np.ndarray, prediction: np.ndarray | None) -> Detection:
+        objects, palms, z0, choice, why = self._candidates(d, prediction)
         if choice is None:
-            return Detection(False, palms[0]["why"], z0_mm=z0)
-        (box, obj), P = objects[choice], palms[choice]
+            return Detection(False, why, z0_mm=z0)
+        return self._region(d, objects[choice], palms[choice], z0)
+
+    def alternatives(self, depth_mm: np.ndarray, chosen: Detection, count: int = 2) -> list[Detection]:
+        """Other objects of the frame with a plausible palm, most hand-like first, searched in
+        the whole frame without the Kalman prediction: the hand, when ``chosen`` (this frame's
+        detection) is not it (a body nearer than the hand). For a start, which tries each
+        (the model's fit decides); the Kalman state is left as it is (:meth:`accept` takes
+        one)."""
+        d = np.nan_to_num(np.asarray(depth_mm, dtype=np.float32), nan=0.0, posinf=0.0)
+        objects, palms, z0, choice, _ = self._candidates(d, None)
+        order = sorted((i for i, p in enumerate(palms) if p["ok"]), key=lambda i: -palms[i]["fingers"])
+        if choice is not None:
+            order.remove(choice)
+            order.insert(0, choice)
+        out = []
+        for i in order:
+            if len(out) >= count:
+                break
+            c = self._region(d, objects[i], palms[i], z0)
+            if c.found and np.hypot(*(c.palm_px - chosen.palm_px)) > 2 * chosen.palm_radius_px:
+                out.append(c)
+        return out
+
+    def accept(self, det: Detection) -> None:
+        """Track from ``det`` (a start chose it among :meth:`alternatives`)."""
+        self.reset()
+        self._kalman_correct(det.palm_px)
+        self._last_radius = det.palm_radius_px
+        self._last_depth = float(-det.palm_surface[2] * 1e3)
+
+    def _region(self, d: np.ndarray, candidate, P: dict, z0: float) -> Detection:
+        """The hand region U_H, the forearm's direction and the palm of one candidate object."""
+        cfg, K = self.cfg, self.K
+        box, obj = candidate
         oy, ox = box[0].start, box[1].start
         near_b, dt_b = P["near"], P["dt"]
         db = d[box]

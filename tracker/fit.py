@@ -157,7 +157,8 @@ class DistanceGrid:
         # the 8 corners of each point's cell at once: flat indices and trilinear weights
         base = (i0[:, 0] * self.shape[1] + i0[:, 1]) * self.shape[2] + i0[:, 2]
         idx = base[:, None] + self._corner_offsets
-        wc = np.prod(np.where(self._corners[None], w[:, None, :], 1.0 - w[:, None, :]), axis=2)
+        wx, wy, wz = (np.stack([1.0 - w[:, k], w[:, k]], 1) for k in range(3))   # (N, 2) each
+        wc = (wx[:, :, None, None] * wy[:, None, :, None] * wz[:, None, None, :]).reshape(-1, 8)
         d[ok] = np.einsum("nc,nc->n", wc, self._flat_values[idx])
         gk = np.einsum("nc,nck->nk", wc, self._flat_grad[idx])
         g[ok] = gk / np.maximum(np.linalg.norm(gk, axis=1, keepdims=True), 1e-12)

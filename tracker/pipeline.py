@@ -194,21 +194,40 @@ class Tracker:
                              shape=self.model.shape)
         self._lost = 0
         init = self._pose is None
-        ref = self._initial_pose(det) if init else self._predicted()
-        if not init and (t - self._last_t > self.config.restart_gap_s or self._jumped(det, ref)):
-            init, ref = True, self._initial_pose(det)
-        passes = self.config.init_passes if init else 1
-        # on a (re)start the parsing's labels rest on a guessed pose: an open hand's tips are
-        # named by their order around the palm instead (tracker.open_hand)
-        named = open_hand_fingertips(det, self.K.fx, self.config.fingertips,
-                                     self.model.shape.scale) if init else None
-        if named is not None:   # the open hand that fits them starts the tracker
-            ref = open_hand_pose(named, det, self.model, self.estimator.limits_deg)
-        for _ in range(passes):
-            state = self._track(det, ref, timing, depth_mm, named)
-            ref = state.pose
-        self._close_loop(state, det, depth_mm, timing, named=named is not None,
-                         start=init or self._bad >= self.config.hypotheses.recover_after)
+        if not init and (t - self._last_t > self.config.restart_gap_s or self._jumped(det, self._predicted())):
+            init = True
+        # a fit bad for recover_after frames: start again, and again after 2, 4, 8 ... times
+        # as many (a hand the model cannot explain must not cost a start every frame)
+        r = self.config.hypotheses.recover_after
+        k, rest = divmod(self._bad, r)
+        recover = not init and k > 0 and rest == 0 and (k & (k - 1)) == 0
+        if init or recover:
+            # a start: this detection and the frame's other plausible objects (a body can be
+            # nearer than the hand), each started; the one whose pose explains the depth best
+            dets = [det]
+            if self.config.start_detections > 1:
+                dets += self.detector.alternatives(depth_mm, det, self.config.start_detections - 1)
+            best = None
+            for c in dets:
+                st, res, data = self._start(c, depth_mm, timing, init)
+                # the mean capped data-to-model distance (a median lets a body's broad
+                # surface pass for a hand lying on it) and the fit's model-to-data share
+                score = np.inf if res is None else \
+                    res.data_mm * 1e-3 / self.config.refine.score_scales[0] + \
+                    st.fit.model_to_data / self.config.fit.max_model_to_data
+                if best is None or score < best[0]:
+                    best = (score, c, st, data)
+            _, det, state, data = best
+            if det is not dets[0]:
+                self.detector.accept(det)
+        else:
+            state = self._track(det, self._predicted(), timing, depth_mm)
+            _, data = self._close_loop(state, det, depth_mm, timing, start=False)
+        self._bad = 0 if state.fit.ok else self._bad + 1
+        t_shape = time.perf_counter()
+        if data is not None:
+            self._calibrate(state, data)
+        timing["shape"] = (time.perf_counter() - t_shape) * 1e3
         state.frame, state.t, state.initialized = frame, t, init
         self._last_t = t
         if s > 1:
@@ -218,6 +237,23 @@ class Tracker:
         timing["total"] = (time.perf_counter() - t0) * 1e3
         state.timing_ms = timing
         return state
+
+    def _start(self, det: Detection, depth_mm: np.ndarray, timing: dict, init: bool):
+        """The paper's stages on a (re)start, then the start's candidates against the depth
+        (:meth:`_close_loop`); a recovery (a fit bad for a few frames) starts from the
+        prediction. Returns the state, the refinement's result and the frame's data."""
+        cfg = self.config
+        ref = self._initial_pose(det) if init else self._predicted()
+        # on a (re)start the parsing's labels rest on a guessed pose: an open hand's tips are
+        # named by their order around the palm instead (tracker.open_hand)
+        named = open_hand_fingertips(det, self.K.fx, cfg.fingertips, self.model.shape.scale) if init else None
+        if named is not None:   # the open hand that fits them starts the tracker
+            ref = open_hand_pose(named, det, self.model, self.estimator.limits_deg)
+        for _ in range(cfg.init_passes if init else 1):
+            state = self._track(det, ref, timing, depth_mm, named)
+            ref = state.pose
+        res, data = self._close_loop(state, det, depth_mm, timing, named=named is not None, start=True)
+        return state, res, data
 
     # ---- beyond the paper: the pose against the depth
     def hand_points(self, det: Detection, depth_mm: np.ndarray) -> HandPoints:
@@ -237,12 +273,13 @@ class Tracker:
     def _close_loop(self, state: HandState, det: Detection, depth_mm: np.ndarray, timing: dict,
                     start: bool, named: bool = False) -> None:
         """Refine ``state.pose`` against the frame (after candidate starts when ``start``) and
-        measure its fit; updates ``state`` in place. ``named``: the tips are an open hand's,
-        named by their order (tracker.open_hand), and count in the choice of a start."""
+        measure its fit; updates ``state`` in place and returns the refinement's result and
+        the frame's data (None, None without a refinement). ``named``: the tips are an open
+        hand's, named by their order (tracker.open_hand), and count in the choice of a start."""
         cfg = self.config
         t0 = time.perf_counter()
         hand = self.hand_points(det, depth_mm)
-        distances = None
+        distances = res = data = None
         if cfg.refine_pose and hand.found:
             data = FrameData.build(hand, self.K, cfg.refine.max_points,
                                    slack_px=cfg.refine.silhouette_slack_px, seed=self.frame)
@@ -285,16 +322,12 @@ class Tracker:
         # data to model from the refinement's distances (a sample of the hand's points)
         state.fit = self.fit_measure.measure(state.pose, hand, self.K, max_points=cfg.fit_points,
                                              distances=distances) if hand.found else Fit.none()
-        self._bad = 0 if state.fit.ok else self._bad + 1
-        t2 = time.perf_counter()
         state.shape = self.model.shape
-        if cfg.refine_pose and hand.found:
-            self._calibrate(state, data, start)
-        timing["refine"] = (t1 - t0) * 1e3
-        timing["fit"] = (t2 - t1) * 1e3
-        timing["shape"] = (time.perf_counter() - t2) * 1e3
+        timing["refine"] = timing.get("refine", 0.0) + (t1 - t0) * 1e3
+        timing["fit"] = timing.get("fit", 0.0) + (time.perf_counter() - t1) * 1e3
+        return res, data
 
-    def _calibrate(self, state: HandState, data: FrameData, start: bool) -> None:
+    def _calibrate(self, state: HandState, data: FrameData) -> None:
         """Sum this frame into the shape's estimate when it shows the open hand well; step
         the shape when enough frames are summed (tracker.shape)."""
         est, cfg = self.shape_estimator, self.config.shape

@@ -53,8 +53,14 @@ class FrameData:
     points: np.ndarray          # (N, 3) the hand's points (subsampled)
     mask: np.ndarray            # (H, W) bool, the hand's pixels
     depth_mm: np.ndarray        # (H, W) float32, the hand's readings (0 elsewhere)
-    nearest_uv: np.ndarray      # (H, W, 2) int, the nearest hand pixel (u, v) of each pixel
     K: Intrinsics
+    box: tuple                  # (u0, v0, u1, v1): the window of the nearest-pixel labels
+    labels: np.ndarray          # (v1 - v0, u1 - u0) the distance transform's nearest-pixel label
+    table: np.ndarray           # (L, 2) (u, v) of each label's hand pixel
+
+    #: the nearest-pixel labels are computed in the hand's box grown by this (px); a sample
+    #: farther out is first brought to the box's edge
+    margin_px = 24
 
     @classmethod
     def build(cls, hand: HandPoints, K: Intrinsics, max_points: int, slack_px: int = 0,
@@ -66,17 +72,29 @@ class FrameData:
             stride = len(pts) / max_points
             start = np.random.default_rng(seed).random() * stride
             pts = pts[(start + stride * np.arange(max_points)).astype(int)]
-        # the nearest hand pixel of every pixel: the distance transform's label of the nearest
-        # zero (hand) pixel, and a table of the labelled pixels' coordinates
         mask = hand.mask
         if slack_px > 0:    # sensors lose the silhouette's edge pixels: the skin may lie there
             mask = cv2.dilate(mask.astype(np.uint8), np.ones((2 * slack_px + 1,) * 2, np.uint8)) > 0
-        _, lab = cv2.distanceTransformWithLabels((~mask).astype(np.uint8), cv2.DIST_L2, 3,
+        # the nearest hand pixel of every pixel near the hand: the distance transform's label
+        # of the nearest zero (hand) pixel, and a table of the labelled pixels' coordinates
+        H, W = mask.shape
+        v, u = hand.pixels.T
+        m = cls.margin_px
+        box = (max(0, u.min() - m), max(0, v.min() - m), min(W, u.max() + m + 1), min(H, v.max() + m + 1))
+        u0, v0, u1, v1 = box
+        sub = mask[v0:v1, u0:u1]
+        _, lab = cv2.distanceTransformWithLabels((~sub).astype(np.uint8), cv2.DIST_L2, 3,
                                                  labelType=cv2.DIST_LABEL_PIXEL)
-        v, u = np.nonzero(mask)
+        sv, su = np.nonzero(sub)
         table = np.zeros((lab.max() + 1, 2), np.int32)
-        table[lab[v, u]] = np.stack([u, v], 1)
-        return cls(points=pts, mask=mask, depth_mm=hand.depth_mm, nearest_uv=table[lab], K=K)
+        table[lab[sv, su]] = np.stack([su + u0, sv + v0], 1)
+        return cls(points=pts, mask=mask, depth_mm=hand.depth_mm, K=K, box=box, labels=lab,
+                   table=table)
+
+    def nearest(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The nearest hand pixel (N, 2) (u, v) of pixels (u, v) (ints)."""
+        u0, v0, u1, v1 = self.box
+        return self.table[self.labels[np.clip(v, v0, v1 - 1) - v0, np.clip(u, u0, u1 - 1) - u0]]
 
 
 @dataclass
@@ -274,7 +292,7 @@ class PoseRefiner:
         d = -x[:, 2]
         n_s = len(x)
         if off.any():
-            tgt = frame.nearest_uv[vi[off], ui[off]].astype(float)
+            tgt = frame.nearest(ui[off], vi[off]).astype(float)
             s_uv = (uv[off] - tgt) * d[off, None] / np.array([K.fx, K.fy])   # pixels -> metres
             xo, bo = x[off], Sb[off]
             ws = np.sqrt(cfg.silhouette_weight / n_s)
