@@ -71,9 +71,11 @@ class DetectConfig:
 class ParseConfig:
     """Hand parsing (paper section 6)."""
 
-    #: ICP iterations and points used for the coarse alignment (1 since the palm fit of the
-    #: pose stage leaves the reference within about a millimetre: 3 gave the same accuracy)
-    icp_iterations: int = 1
+    #: ICP iterations and points used for the coarse alignment. 0: the reference is the last
+    #: refined pose (tracker.refine), already on the hand; an ICP on top gave the same
+    #: synthetic accuracy and fewer SR305 gesture tips (35 instead of 43 of 55 with the palm
+    #: ICP, below)
+    icp_iterations: int = 0
     icp_points: int = 200
     #: every n-th observed point is an ICP target
     icp_target_stride: int = 3
@@ -195,8 +197,10 @@ class PoseConfig:
     tip_doubt: float = 3e-4
     #: "ours": point-to-plane ICP of the model palm and wrist onto the palm plane's points
     #: (iterations, points, pair cut-off on the first iteration and after, spacing of the
-    #: model's surface samples, length of the forearm matched as the wrist)
-    palm_icp_iterations: int = 3
+    #: model's surface samples, length of the forearm matched as the wrist). 0 since the whole
+    #: pose is refined after this stage (tracker.refine): same synthetic accuracy, 1.3 ms
+    #: less, more SR305 gesture tips found; with refine_pose off, 3 is the tracker's best
+    palm_icp_iterations: int = 0
     palm_icp_points: int = 250
     palm_icp_first_pair_m: float = 0.06
     palm_icp_max_pair_m: float = 0.015
@@ -238,7 +242,7 @@ class FitConfig:
     #: the distance to the palm and forearm skin: spacing of their surface samples and of
     #: their distance grids (m)
     sample_spacing_m: float = 0.0015
-    grid_step_m: float = 0.002
+    grid_step_m: float = 0.0025
 
 
 @dataclass(frozen=True)

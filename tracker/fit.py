@@ -135,7 +135,7 @@ class DistanceGrid:
         self.origin, self.step = lo, step_m
         axes = [np.arange(lo[k], hi[k] + step_m, step_m) for k in range(3)]
         G = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-        d, i = self.tree.query(G)
+        d, i = self.tree.query(G, workers=-1)
         inside = np.einsum("ij,ij->i", G - x[i], n[i]) < 0
         self.shape = tuple(len(a) for a in axes)
         self.values = np.where(inside, -d, d).reshape(self.shape)
@@ -205,7 +205,7 @@ class SkinDistance:
     grid_margin_m = 0.02
     forearm_reach_m = 0.22
 
-    def __init__(self, model: HandModel, spacing_m: float = 0.0015, step_m: float = 0.002):
+    def __init__(self, model: HandModel, spacing_m: float = 0.0015, step_m: float = 0.0025):
         self.model = model
         # the rigid pieces that are not capsules: the palm (bone 0) and the forearm
         self.rigid = [pc for pc in model.pieces if pc.bone in (0, FOREARM_BONE)]
