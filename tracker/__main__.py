@@ -155,6 +155,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .noise import NOISES
     from .synth import SEQUENCES
 
     p = _Parser(prog="python -m tracker", description=(
@@ -169,8 +170,11 @@ def build_parser() -> argparse.ArgumentParser:
     what.add_argument("--sequence", choices=SEQUENCES, help="one of the six sequences")
     what.add_argument("--poses", metavar="POSES.jsonl", help="one JSON object per frame with "
                       "palm_center (m), global_rotation_deg, angles_deg (missing angles are 0)")
-    s.add_argument("--noise", choices=("none", "kinect"), default="none",
-                   help="sensor noise model (default: none)")
+    s.add_argument("--noise", choices=NOISES, default="none",
+                   help="sensor noise model, with its camera: kinect (Kinect v1 class, 320 x 240, "
+                   "fx 285), tof (Kinect v2 / Azure Kinect class, 512 x 424, fx 365), sr305 "
+                   "(Intel RealSense SR305, 640 x 480, fx 476, 0.125 mm units); none: no noise, "
+                   "the Kinect camera (default)")
     s.add_argument("--hand", choices=("right", "left"), default="right", help="default: right")
     s.add_argument("--scale", type=float, default=1.0, help="hand size factor (default: 1.0)")
     s.add_argument("--seed", type=int, default=0, help="seed of the motion drift and noise")
@@ -189,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("demo", help="render a synthetic sequence and a contact sheet of it",
                        description="The demo run by ./run.sh until the instrument app lands.")
     s.add_argument("--sequence", choices=SEQUENCES, default="grasp-rotation")
-    s.add_argument("--noise", choices=("none", "kinect"), default="kinect")
+    s.add_argument("--noise", choices=NOISES, default="kinect")
     s.add_argument("--out", default="out/demo", metavar="DIR", help="default: out/demo")
     s.set_defaults(func=cmd_demo)
 

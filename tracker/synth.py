@@ -5,14 +5,13 @@ between key poses), inside the static limits and, for the global rotation, insid
 the paper's eq. (1). :func:`render_sequence` renders any pose list to a recording with a
 ``labels/`` folder and a ``gt.jsonl`` holding the track-output keys of DESIGN.md.
 
-The noise model imitates a Kinect-class structured-light sensor: depth quantized in disparity
-(step growing with z^2), axial noise growing with distance (Nguyen et al. 2012), missing pixels
-along silhouettes and in the projector's shadow, isolated dropouts.
+The noise models (:mod:`tracker.noise`) imitate a Kinect v1 class structured-light sensor
+(``kinect``), a Kinect v2 / Azure Kinect class time-of-flight one (``tof``) and the Intel
+RealSense SR305 (``sr305``); each renders at its own camera's resolution and intrinsics.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -22,6 +21,7 @@ from .camera import Intrinsics, project
 from .io import RecordingMeta, RecordingWriter
 from .model import (ANGLE_INDEX, ANGLE_NAMES, FINGER_LABEL, FINGERS, JOINT_NAMES, HandModel,
                     HandShape, Pose, apply_coupling, load_table)
+from .noise import NOISES, KinectNoise, noise_model  # noqa: F401  (KinectNoise: used from here)
 from .render import Renderer, Rendering
 
 SEQUENCES = ("grasp", "abduction", "single-finger", "two-finger", "rotation", "grasp-rotation")
@@ -157,56 +157,6 @@ def sequence_poses(name: str, seed: int = 0, fps: float = FPS,
     return [Pose(c, r, a) for c, r, a in zip(centers, rot, angles)]
 
 
-# --------------------------------------------------------------------------- sensor noise
-
-@dataclass(frozen=True)
-class KinectNoise:
-    """Kinect-class depth noise (all lengths in metres unless noted).
-
-    disparity_step : depth quantization dz = disparity_step * z^2 (Khoshelham & Elberink 2012).
-    sigma0, sigma2, z_ref : axial noise sigma(z) = sigma0 + sigma2 (z - z_ref)^2 (Nguyen 2012).
-    edge_jump_mm : a depth step this large between neighbours is a silhouette.
-    edge_drop : probability that a silhouette pixel has no reading.
-    shadow_px : width of the projector shadow right of near edges (pixels without reading).
-    dropout : probability of an isolated missing pixel anywhere.
-    """
-
-    disparity_step: float = 2.85e-3
-    sigma0: float = 0.0012
-    sigma2: float = 0.0019
-    z_ref: float = 0.4
-    edge_jump_mm: float = 25.0
-    edge_drop: float = 0.5
-    shadow_px: int = 2
-    dropout: float = 0.002
-
-    def apply(self, depth_mm: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """A noisy copy of a clean depth image (mm, 0 = no reading)."""
-        d = depth_mm.astype(np.float64)
-        valid = d > 0
-        # silhouettes: a big step to any 4-neighbour (pixels on both sides of the step)
-        pad = np.pad(d, 1, mode="edge")
-        step = np.zeros(d.shape, bool)
-        for dv, du in ((0, 1), (0, -1), (1, 0), (-1, 0)):
-            nb = pad[1 + dv:1 + dv + d.shape[0], 1 + du:1 + du + d.shape[1]]
-            step |= np.abs(nb - d) > self.edge_jump_mm
-        missing = step & (rng.random(d.shape) < self.edge_drop)
-        # shadow of the projector (offset along +u): far pixels just right of a near edge
-        near_edge = np.zeros(d.shape, bool)
-        near_edge[:, :-1] = (d[:, 1:] - d[:, :-1]) > self.edge_jump_mm
-        for s in range(1, self.shadow_px + 1):
-            missing[:, s:] |= near_edge[:, :-s]
-        missing |= rng.random(d.shape) < self.dropout
-        z = d * 1e-3
-        sigma = self.sigma0 + self.sigma2 * (z - self.z_ref) ** 2
-        z = z + rng.standard_normal(d.shape) * sigma
-        with np.errstate(divide="ignore"):
-            disparity = np.round(1.0 / z / self.disparity_step) * self.disparity_step
-            z = 1.0 / disparity
-        out = np.where(valid & ~missing, z * 1e3, 0.0)
-        return out.astype(np.float32)
-
-
 # --------------------------------------------------------------------------- ground truth
 
 def fingertip_visibility(tips_px: np.ndarray, tip_depth_mm: np.ndarray, r: Rendering,
@@ -253,26 +203,30 @@ def render_sequence(poses: list[Pose], out: str | Path, shape: HandShape = HandS
 
     Parameters
     ----------
-    noise : ``"none"`` or ``"kinect"`` (:class:`KinectNoise`).
+    K : the camera; by default the noise model's (:func:`tracker.noise.camera_of`), which the
+        noise model also expects.
+    noise : one of :data:`tracker.noise.NOISES`: ``"none"``, ``"kinect"``, ``"tof"``,
+        ``"sr305"``. The recording's depth unit is the model's (0.125 mm for ``sr305``).
     overwrite : replace an existing recording at ``out`` (refused otherwise).
     progress : optional wrapper of the frame iterator (e.g. ``tqdm``).
     """
-    if noise not in ("none", "kinect"):
-        raise ValueError(f"noise must be 'none' or 'kinect', got {noise!r}")
-    K = K or Intrinsics.kinect_qvga()
+    if noise not in NOISES:
+        raise ValueError(f"noise must be one of {', '.join(NOISES)}, got {noise!r}")
+    sensor = noise_model(noise)
+    K = K or (Intrinsics.kinect_qvga() if sensor is None else sensor.camera)
+    unit = 1.0 if sensor is None else sensor.depth_unit_mm
     model = HandModel(shape)
-    meta = RecordingMeta(width=K.width, height=K.height, intrinsics=K, depth_unit_mm=1.0,
+    meta = RecordingMeta(width=K.width, height=K.height, intrinsics=K, depth_unit_mm=unit,
                          fps=FPS, hand=shape.hand, source="synthetic",
                          extra={"noise": noise, "seed": seed, "scale": shape.scale,
                                 **(extra_meta or {})})
     rng = np.random.default_rng(seed + 7919)
-    noise_model = KinectNoise()
     frames = range(len(poses))
     with Renderer(K, model, background_mm=BACKGROUND_MM) as renderer, \
             RecordingWriter(out, meta, overwrite=overwrite) as writer:
         for i in (progress(frames) if progress else frames):
             r = renderer.render(poses[i], with_points=False)
-            depth = noise_model.apply(r.depth_mm, rng) if noise == "kinect" else r.depth_mm
+            depth = r.depth_mm if sensor is None else sensor.apply(r.depth_mm, rng)
             t = i / FPS
             writer.write(depth, labels=r.labels, gt=ground_truth(i, t, poses[i], model, r, K), t=t)
     return Path(out)
