@@ -125,3 +125,108 @@ def test_user_poses_file(tmp_path):
     gt = RecordingReader(out).ground_truth()
     assert [g["angles_deg"]["index_mcp_flex"] for g in gt] == pytest.approx([0, 20, 40])
     assert gt[2]["global_rotation_deg"] == pytest.approx([0, 0, 20])
+
+
+# --------------------------------------------------------------------------- camera noise models
+
+from tracker.noise import (MODELS, SR305Noise, ToFNoise, camera_of, noise_model,  # noqa: E402
+                           projector_shadow)
+
+
+@pytest.mark.parametrize("name, size, f, unit", [("none", (320, 240), 285.0, 1.0),
+                                                 ("kinect", (320, 240), 285.0, 1.0),
+                                                 ("tof", (512, 424), 365.0, 1.0),
+                                                 ("sr305", (640, 480), 476.007, 0.125)])
+def test_noise_model_cameras(tmp_path, name, size, f, unit):
+    K = camera_of(name)
+    assert (K.width, K.height) == size and K.fx == K.fy == pytest.approx(f)
+    assert abs(K.cx - (size[0] - 1) / 2) < 8 and abs(K.cy - (size[1] - 1) / 2) < 8
+    out = render_sequence(sequence_poses("abduction")[:2], tmp_path / name, noise=name)
+    rec = RecordingReader(out)
+    assert (rec.meta.width, rec.meta.height) == size and rec.depth_raw(0).shape == size[::-1]
+    assert rec.intrinsics == K and rec.meta.depth_unit_mm == unit and rec.meta.extra["noise"] == name
+    lab = rec.labels(0)
+    gt = rec.ground_truth()[0]
+    u, v = np.round(gt["fingertips_px"]["middle"]).astype(int)     # the truth at this camera
+    assert np.any(lab[v - 1:v + 2, u - 1:u + 2] == FINGER_LABEL["middle"])
+    # the hand's image scales with the focal length
+    assert (lab > 0).sum() == pytest.approx(7000 * (f / 285.0) ** 2, rel=0.35)
+
+
+def test_noise_models_deterministic_with_seed(renderer):
+    depth = renderer.render(sequence_poses("grasp")[60], with_points=False).depth_mm
+    for name in MODELS:
+        model = noise_model(name)
+        d = np.asarray(depth if name == "kinect" else
+                       np.kron(depth, np.ones((2, 2), np.float32))[:model.camera.height, :model.camera.width])
+        a, b = (model.apply(d, np.random.default_rng(5)) for _ in range(2))
+        c = model.apply(d, np.random.default_rng(6))
+        assert np.array_equal(a, b), name
+        assert not np.array_equal(a, c), name
+
+
+def _step_scene(near_mm: float, far_mm: float, shape=(424, 512), cols=(150, 350)) -> np.ndarray:
+    d = np.full(shape, far_mm, np.float32)
+    d[100:320, cols[0]:cols[1]] = near_mm
+    return d
+
+
+def test_tof_flying_pixels_and_range_noise():
+    m = ToFNoise()
+    d = _step_scene(600.0, 1500.0)
+    out = m.apply(d, np.random.default_rng(0))
+    between = (out > 620) & (out < 1480)                 # neither surface: a mixed reading
+    edge = np.zeros(d.shape, bool)
+    edge[100:320, [149, 150, 349, 350]] = True            # the pixels on both sides of the edges
+    edge[[99, 100, 319, 320], 150:350] = True
+    assert not between[~edge].any()                      # only at the edges
+    share = between[edge].mean()
+    assert 0.25 < share < 0.8                            # a realistic share of the edge pixels
+    assert np.all(np.diff(np.sort(out[between])) >= 0)   # (and spread between the surfaces)
+    assert np.ptp(out[between]) > 300
+    near, far = out[120:300, 170:330], out[120:300, 380:500]
+    assert 1.2 < near[near > 0].std() < 1.8              # 1.5 mm at 0.6 m
+    assert far[far > 0].std() > 1.3 * near[near > 0].std()  # growing with distance
+    assert np.all(np.mod(out, 1.0) == 0)                 # whole millimetres
+    assert (out[~edge] == 0).mean() < 0.002              # few holes
+
+
+def test_sr305_shadow_quantization_and_range():
+    m = SR305Noise()
+    d = _step_scene(550.0, 850.0, shape=(480, 640), cols=(200, 400))
+    shadow = projector_shadow(d, m.camera.fx, m.baseline_m)
+    width = m.camera.fx * m.baseline_m * 1e3 * (1 / 550.0 - 1 / 850.0)     # 14.7 px
+    rows = shadow[150:300]
+    assert not rows[:, :400].any() and rows[:, 400:].any()                  # right of the near edge only
+    assert abs(rows.sum(1).mean() - width) <= 1.0
+    out = m.apply(d, np.random.default_rng(0))
+    assert np.all(out[150:300, 400:400 + int(width)] == 0)                  # the shadow has no reading
+    assert np.all(np.mod(out, 0.125) == 0) and len(np.unique(out[out > 0])) > 20   # 0.125 mm steps
+    left = (out[150:300, 190:210] == 0).sum(1)                              # the other edge: a ragged gap
+    assert 1.0 < left.mean() < 7.0 and left.std() > 0.3
+    plate = out[150:300, 220:380]
+    assert (plate == 0).mean() < 0.01                                       # few holes inside
+    assert plate[plate > 0].std() < 0.3                                     # low axial noise
+    far = m.apply(np.full((480, 640), 2000.0, np.float32), np.random.default_rng(0))
+    assert not far.any()                                                    # beyond 1.5 m: none
+
+
+def test_sr305_statistics_match_the_real_frames():
+    """The README's "Camera noise models" table: the real SR305 frames and the model, measured
+    alike (scripts/measure_noise.py), within bounds around what the real frames show."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import measure_noise as mn
+
+    real = mn.measure_recording(mn.REAL[0])
+    assert real["shadow_side"] == "right"
+    assert 15 < real["gap_right_px"][1] < 21 and 3 < real["gap_left_px"][1] < 6
+    assert 45 < real["baseline_mm"] < 60 and 0.1 < real["interior_holes_pct"] < 0.3
+    syn = mn.measure_synthetic("sr305", real["palm_depth_mm"], real["z_bg_mm"], frames=16)
+    assert syn["shadow_side"] == "right"
+    assert 9 < syn["gap_right_px"][1] < 19                  # real: 9.4 (gestures) to 18.3
+    assert 3 < syn["gap_left_px"][1] < 7                    # real: 4.4
+    assert 3 < syn["gap_vertical_px"][1] < 9                # real: 6.6 to 8.1
+    assert 35 < syn["baseline_mm"] < 55                     # real: 38.5 to 52.8
+    assert 0.05 < syn["interior_holes_pct"] < 0.6           # real: 0.18 to 0.26
+    assert 0.03 < syn["palm_residual_3x3_mm"] < 0.06        # real: 0.042 to 0.043
+    assert 0.06 < syn["palm_residual_9x9_mm"] < 0.2         # real: 0.10 to 0.18

@@ -185,8 +185,9 @@ class ToFNoise:
         valid = d > 0
         big = np.where(valid, d, np.inf)
         near = cv2.erode(big.astype(np.float32), np.ones((3, 3), np.uint8)).astype(np.float64)
+        near = np.where(np.isfinite(near), near, d)
         far = cv2.dilate(np.where(valid, d, 0.0).astype(np.float32), np.ones((3, 3), np.uint8))
-        edge = valid & depth_steps(np.where(valid, d, 0.0), self.edge_jump_mm) & np.isfinite(near)
+        edge = valid & depth_steps(np.where(valid, d, 0.0), self.edge_jump_mm)
         on_near = np.abs(d - near) <= np.abs(far - d)
         u = rng.random(d.shape)
         c = np.where(on_near, 0.5 + 0.5 * u, 0.5 * u)            # share of the near surface
@@ -242,7 +243,7 @@ class SR305Noise:
     edge_px: float = 1.7
     edge_px_sd: float = 1.0
     edge_corr_px: float = 2.0
-    speckle: float = 1.8e-3
+    speckle: float = 1.2e-3
     speckle_px: float = 2.2
     sigma_ref_m: float = 0.2e-3
     z_ref_m: float = 0.6
