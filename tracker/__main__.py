@@ -141,8 +141,15 @@ def cmd_eval(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from . import bench
 
+    if args.frames is not None and args.frames < 2:
+        raise ValueError(f"--frames must be at least 2, got {args.frames}")
+    if args.quick and args.name != "variation":
+        raise ValueError("--quick is an option of the variation benchmark only")
     kw = {"frames": args.frames} if args.frames else {}
-    if args.name == "tracker":
+    if args.name == "variation":
+        kw.update(quick=args.quick, sequences=args.sequence, plots=args.plots,
+                  progress=lambda it, desc: _progress(desc)(it))
+    elif args.name == "tracker":
         kw.update(sequences=args.sequence, plots=args.plots, noises=args.noise,
                   progress=lambda it, desc: _progress(desc)(it))
     elif args.name in ("parsing", "fingertips"):
@@ -222,19 +229,26 @@ def build_parser() -> argparse.ArgumentParser:
                        "Without a name: the whole tracker on the six sequences, clean and noisy, "
                        "beside the paper's figures.")
     s.add_argument("name", nargs="?", default="tracker",
-                   choices=("tracker", "render", "parsing", "fingertips"), help="tracker (default): "
+                   choices=("tracker", "render", "parsing", "fingertips", "variation"),
+                   help="tracker (default): "
                    "the whole tracker, pose errors and speed per stage; render: renderer "
                    "speed at 320 x 240; parsing: detection + hand parsing on the six sequences "
-                   "(Table 1); fingertips: fingertip localization with its ablations")
+                   "(Table 1); fingertips: fingertip localization with its ablations; variation: "
+                   "the six motions crossed with hand scales, finger lengths, the left hand, wrist "
+                   "bends, palm tilts and the camera noise models (about 15 min; --quick: 2 to 3)")
     s.add_argument("--noise", action="append", choices=("kinect", "none"),
                    help="tracker: only this noise (repeatable; default: both)")
-    s.add_argument("--plots", metavar="DIR", help="tracker: write error curves and frame strips here")
+    s.add_argument("--plots", metavar="DIR", help="tracker, variation: write error curves and "
+                   "frame strips (tracker) or per-cell bars and curves (variation) here")
     s.add_argument("--frames", type=int, default=None,
-                   help="frames per sequence (default: all; render: 300)")
+                   help="frames per sequence (default: all; render: 300; variation: 150 per cell)")
+    s.add_argument("--quick", action="store_true",
+                   help="variation: one cell of each kind, 45 frames each")
     s.add_argument("--step", type=int, default=None,
                    help="evaluate every n-th frame (default: parsing 1, fingertips 3)")
     s.add_argument("--sequence", action="append", choices=SEQUENCES,
-                   help="tracker, parsing, fingertips: only this sequence (repeatable; default: all six)")
+                   help="tracker, parsing, fingertips, variation: only this sequence (repeatable; "
+                   "default: all six)")
     s.add_argument("--pictures", metavar="DIR", help="parsing, fingertips: save example pictures here")
     s.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     s.set_defaults(func=cmd_bench)

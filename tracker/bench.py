@@ -328,6 +328,10 @@ def run(name: str, json_path: str | None = None, **kw) -> dict:
         from .bench_tracker import bench_tracker, print_tracker
 
         fn, show = bench_tracker, print_tracker
+    elif name == "variation":
+        from .bench_variation import bench_variation, print_variation
+
+        fn, show = bench_variation, print_variation
     else:
         fn, show = BENCHES[name]
     res = fn(**kw)

@@ -127,6 +127,47 @@ def line_plot(series: dict[str, np.ndarray], title: str, ylabel: str, size=(520,
     return img
 
 
+def bar_plot(names: list[str], series: dict[str, list], title: str, xlabel: str,
+             width: int = 720, bar_px: int = 5) -> np.ndarray:
+    """Horizontal grouped bars (RGB): one group per name, one bar per series, values along x.
+
+    NaN values draw no bar; each bar is labelled with its value.
+    """
+    left, right, top, bottom, gap = 190, 50, 36, 24, 6
+    k = len(series)
+    group = k * bar_px + gap
+    h = top + bottom + group * len(names)
+    img = np.full((h, width, 3), 255, np.uint8)
+    vals = np.array([[np.nan if v is None else float(v) for v in s] for s in series.values()], float)
+    finite = vals[np.isfinite(vals)]
+    top_val = max(float(finite.max()) * 1.05, 1e-6) if finite.size else 1.0
+    pw = width - left - right
+    cv2.putText(img, title, (8, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
+    for c, name in enumerate(series):
+        col = _SERIES_COLORS[c % len(_SERIES_COLORS)]
+        x = left + 130 * c
+        cv2.rectangle(img, (x, 22), (x + 10, 30), col, -1)
+        cv2.putText(img, name, (x + 14, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.35, col, 1, cv2.LINE_AA)
+    for i, name in enumerate(names):
+        y0 = top + i * group
+        cv2.putText(img, name[:30], (4, y0 + k * bar_px // 2 + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.33,
+                    (0, 0, 0), 1, cv2.LINE_AA)
+        for c in range(k):
+            v = vals[c, i]
+            if not np.isfinite(v):
+                continue
+            y = y0 + c * bar_px
+            x1 = left + int(pw * min(max(v, 0.0), top_val) / top_val)
+            cv2.rectangle(img, (left, y), (max(x1, left + 1), y + bar_px - 2),
+                          _SERIES_COLORS[c % len(_SERIES_COLORS)], -1)
+            cv2.putText(img, f"{v:.1f}", (x1 + 3, y + bar_px), cv2.FONT_HERSHEY_SIMPLEX, 0.25,
+                        (60, 60, 60), 1, cv2.LINE_AA)
+    cv2.line(img, (left, top - 2), (left, h - bottom), (0, 0, 0), 1)
+    cv2.putText(img, f"{xlabel} (0 .. {top_val:.1f})", (left, h - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.35,
+                (0, 0, 0), 1, cv2.LINE_AA)
+    return img
+
+
 # bones of the skeleton drawing: wrist -> each finger's first joint, then along the finger
 _SKELETON = [(0, 1 + 4 * i) for i in range(5)] + [(1 + 4 * i + k, 2 + 4 * i + k)
                                                    for i in range(5) for k in range(3)]

@@ -1,0 +1,108 @@
+"""The variation benchmark (tracker.bench_variation): its design, that each variation is really
+applied, one tiny cell tracked end to end, and the CLI's errors."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tracker.bench_variation import (CELLS, FINGER_SPREAD, QUICK, TILT_DEG, Cell, print_variation,
+                                     run_cell, shape_errors)
+from tracker.model import ANGLE_INDEX, FINGER_ANGLE_INDEX, FINGERS, HandShape, load_table
+from tracker.noise import camera_of
+from tracker.synth import SEQUENCES, sequence_poses
+
+from .conftest import ROOT, one_line_error
+
+
+def test_cells_cover_every_variation_affordably():
+    kinds = {}
+    for c in CELLS:
+        kinds.setdefault(c.kind, []).append(c)
+    assert {c.sequence for c in kinds["nominal"]} == set(SEQUENCES)
+    assert sorted({c.scale for c in kinds["scale"]}) == [0.8, 0.9, 1.1, 1.2]
+    assert {c.noise for c in kinds["noise"]} == {"tof", "sr305"}
+    for kind in ("fingers", "left", "wrist", "tilt"):
+        assert 2 <= len(kinds[kind]) <= 3, kind
+    assert len(CELLS) == len(set(CELLS)) <= 40              # not the whole cross product
+    assert set(QUICK) < set(CELLS) and {c.kind for c in QUICK} == set(kinds)
+    for c in QUICK:                                          # each compared with its nominal
+        assert Cell(c.sequence, "nominal") in QUICK
+
+
+def _hand_pixels(cell: Cell) -> int:
+    from tracker.model import HandModel
+    from tracker.render import Renderer
+    from tracker.synth import BACKGROUND_MM
+
+    K = camera_of(cell.noise)
+    with Renderer(K, HandModel(cell.shape), background_mm=BACKGROUND_MM) as r:
+        lab = r.render(cell.poses(1)[0], with_points=False).labels
+    return int(((lab >= 1) & (lab <= 6)).sum())
+
+
+def test_scale_and_noise_cells_change_the_rendered_hand():
+    nominal = _hand_pixels(Cell("rotation", "nominal"))
+    for s in (0.8, 1.2):
+        assert _hand_pixels(Cell("rotation", "scale", scale=s)) / nominal == pytest.approx(s * s, rel=0.1)
+    sr = _hand_pixels(Cell("rotation", "noise", noise="sr305"))
+    assert sr / nominal == pytest.approx((476.007 / 285.0) ** 2, rel=0.1)   # its own camera
+
+
+def test_finger_left_wrist_and_tilt_cells_apply_their_variation():
+    t = load_table()
+    shapes = [Cell("grasp", "fingers", seed=i).shape for i in range(3)]
+    for sh in shapes:
+        k = np.array([dict(sh.finger_scale)[f] for f in FINGERS])
+        assert np.all(np.abs(k - 1) <= FINGER_SPREAD) and np.ptp(k) > 0.02
+    assert shapes[0] == Cell("grasp", "fingers", seed=0).shape and shapes[0] != shapes[1]
+    assert Cell("abduction", "left", hand="left").shape == HandShape(hand="left")
+
+    base = sequence_poses("rotation")
+    wrist = Cell("rotation", "wrist").poses()
+    w = np.degrees([[p.angles[ANGLE_INDEX[n]] for n in ("wrist_flex", "wrist_dev")] for p in wrist])
+    lo, hi = t.lower_deg[[ANGLE_INDEX["wrist_flex"], ANGLE_INDEX["wrist_dev"]]], \
+        t.upper_deg[[ANGLE_INDEX["wrist_flex"], ANGLE_INDEX["wrist_dev"]]]
+    assert np.all(w >= lo) and np.all(w <= hi) and np.ptp(w[:, 0]) > 60 and np.ptp(w[:, 1]) > 20
+    assert np.allclose([p.angles[FINGER_ANGLE_INDEX] for p in wrist], [p.angles[FINGER_ANGLE_INDEX] for p in base])
+
+    tilt = Cell("abduction", "tilt").poses()
+    r = np.degrees([p.rotation for p in tilt]) - np.degrees([p.rotation for p in sequence_poses("abduction")])
+    assert np.abs(r[:, :2]).max() == pytest.approx(TILT_DEG, abs=0.5) and np.abs(r[:, 2]).max() < 1e-9
+    assert np.abs(np.degrees([p.rotation for p in tilt])[:, :2]).max() < 60      # the tracker's range
+    assert len(Cell("grasp", "nominal").poses(7)) == 7
+
+
+def test_shape_errors():
+    truth = HandShape(scale=0.8, finger_scale=(("index", 1.05),))
+    est = [None] * 30 + [HandShape(scale=0.84, finger_scale=(("index", 1.05),))] * 10
+    e = shape_errors(est, truth)
+    assert e["scale_error_pct"] == pytest.approx(5.0)
+    assert e["finger_error_pct"] == pytest.approx(5.0) and e["worst_finger_error_pct"] == pytest.approx(5.0)
+    assert shape_errors(est[:30], truth)["scale_error_pct"] is None
+
+
+@pytest.mark.slow
+def test_one_tiny_cell_end_to_end(capsys):
+    run = run_cell(Cell("abduction", "scale", scale=0.9), frames=4)
+    row = run.row
+    for key in ("local_pose_error_deg", "wrist_error_deg", "global_within_3deg_pct", "fingertips_found_pct",
+                "fit_pct", "true_shape", "estimated_shape", "scale_error_pct", "finger_error_pct"):
+        assert key in row, key
+    assert row["frames"] == 4 and row["camera"] == [320, 240] and row["true_shape"]["scale"] == 0.9
+    assert row["scale_error_pct"] is None                      # scored from 1 s of tracking on
+    assert 0 <= row["fit_pct"] <= 100 and len(run.local_deg) == len(run.scale) == 4
+    assert row["local_pose_error_deg"] < 30
+    row.update(paper_local_deg=2.28, nominal_local_deg=1.0, vs_nominal=row["local_pose_error_deg"])
+    print_variation({"rows": [row], "frames": 4, "minutes": 0.1})
+    out = capsys.readouterr().out
+    assert "abduction" in out and "scale 0.9" in out
+
+
+@pytest.mark.parametrize("args, words", [(["variation", "--frames", "1"], ["--frames", "at least 2"]),
+                                         (["render", "--quick"], ["--quick", "variation"])])
+def test_cli_errors(args, words):
+    res = subprocess.run([sys.executable, "-m", "tracker", "bench", *args], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    one_line_error(res, *words)
