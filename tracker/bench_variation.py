@@ -225,7 +225,7 @@ def _plots(folder: Path, runs: list[CellRun]) -> None:
 
     folder.mkdir(parents=True, exist_ok=True)
     rows = [r.row for r in runs]
-    names = [f"{r['sequence'][:6]} {r['label']}" for r in rows]
+    names = [f"{r['sequence']} {r['label']}" for r in rows]
     viz.save_png(folder / "variation_local_error.png", viz.bar_plot(
         names, {"this cell": [r.get("local_pose_error_deg", np.nan) for r in rows],
                 "nominal hand": [r.get("nominal_local_deg") or np.nan for r in rows],

@@ -144,9 +144,10 @@ class ToFNoise:
     "Kinect range sensing: structured-light versus time-of-flight Kinect", CVIU 139) find at
     every jump edge of the Kinect v2 and never for the structured-light Kinect v1, and that
     Tölgyessy et al. (2021, Sensors 21(2):413) still find on the Azure Kinect. Its range noise
-    is low and grows only slowly with distance (Sarbolandi et al. 2015; Fankhauser et al. 2015,
-    "Kinect v2 for mobile robot navigation", ICAR: about 1.5 mm near 0.7 m), and it needs no
-    projector baseline, so there is no shadow and few holes.
+    is low, a millimetre or two at arm's length, and grows only slowly with distance and with
+    the surface's turn from the ray (Sarbolandi et al. 2015; the empirical model of Fankhauser
+    et al. 2015, "Kinect v2 for mobile robot navigation: evaluation and modeling", ICAR), and
+    it needs no projector baseline, so there is no shadow and few holes.
 
     Model, per pixel:
 
@@ -220,7 +221,7 @@ class SR305Noise:
 
     The SR305 decodes a sequence of projected infrared line patterns (Zabatani et al. 2020,
     "Intel RealSense SR300 coded light depth camera", IEEE TPAMI 42(10)); it is made for the
-    0.2 to 1.5 m of a hand or a face. Measured on the real frames in ``assets/real``
+    0.2 to 1.5 m of a hand or a face (librealsense's camera specifications). Measured on the real frames in ``assets/real``
     (``scripts/measure_noise.py``), its depth differs from the clean one by:
 
     * **the projector's shadow**: the projector sits ``baseline_m`` to the camera's left, so
