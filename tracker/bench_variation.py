@@ -238,7 +238,8 @@ def _plots(folder: Path, runs: list[CellRun]) -> None:
         "fingertips found (20 mm), label-free fit, global rotation within 3 deg", "%"))
     tiles = [viz.line_plot({"scale error %": 100.0 * np.abs(r.scale / r.row["true_shape"]["scale"] - 1.0)},
                            f"{r.row['sequence']} {r.row['label']}: estimated hand scale", "% off the truth",
-                           hline=3.0, hline_label="3 %") for r in runs if r.row["kind"] in ("scale", "fingers", "left")]
+                           hline=3.0, hline_label="3 %")
+             for r in runs if r.row["kind"] in ("scale", "fingers", "left")]
     if tiles:
         viz.save_png(folder / "variation_scale.png", viz.grid(tiles, columns=2))
     tiles = [viz.line_plot({"this cell": r.local_deg}, f"{r.row['sequence']} {r.row['label']}: local pose error",

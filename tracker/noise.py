@@ -221,8 +221,9 @@ class SR305Noise:
 
     The SR305 decodes a sequence of projected infrared line patterns (Zabatani et al. 2020,
     "Intel RealSense SR300 coded light depth camera", IEEE TPAMI 42(10)); it is made for the
-    0.2 to 1.5 m of a hand or a face (librealsense's camera specifications). Measured on the real frames in ``assets/real``
-    (``scripts/measure_noise.py``), its depth differs from the clean one by:
+    0.2 to 1.5 m of a hand or a face (librealsense's camera specifications). Measured on the
+    real frames in ``assets/real`` (``scripts/measure_noise.py``), its depth differs from the
+    clean one by:
 
     * **the projector's shadow**: the projector sits ``baseline_m`` to the camera's left, so
       a strip right of every near edge is never lit (:func:`projector_shadow`), on the hand
