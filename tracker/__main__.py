@@ -234,8 +234,15 @@ def _fit_plots(args: argparse.Namespace, per: list[dict], track: list[dict]) -> 
 def cmd_bench(args: argparse.Namespace) -> int:
     from . import bench
 
+    if args.frames is not None and args.frames < 2:
+        raise ValueError(f"--frames must be at least 2, got {args.frames}")
+    if args.quick and args.name != "variation":
+        raise ValueError("--quick is an option of the variation benchmark only")
     kw = {"frames": args.frames} if args.frames else {}
-    if args.name == "tracker":
+    if args.name == "variation":
+        kw.update(quick=args.quick, sequences=args.sequence, plots=args.plots,
+                  progress=lambda it, desc: _progress(desc)(it))
+    elif args.name == "tracker":
         kw.update(sequences=args.sequence, plots=args.plots, noises=args.noise,
                   progress=lambda it, desc: _progress(desc)(it))
     elif args.name == "real":
@@ -259,6 +266,7 @@ def _add_shape_options(s: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .noise import NOISES
     from .synth import SEQUENCES
 
     p = _Parser(prog="python -m tracker", description=(
@@ -273,8 +281,11 @@ def build_parser() -> argparse.ArgumentParser:
     what.add_argument("--sequence", choices=SEQUENCES, help="one of the six sequences")
     what.add_argument("--poses", metavar="POSES.jsonl", help="one JSON object per frame with "
                       "palm_center (m), global_rotation_deg, angles_deg (missing angles are 0)")
-    s.add_argument("--noise", choices=("none", "kinect"), default="none",
-                   help="sensor noise model (default: none)")
+    s.add_argument("--noise", choices=NOISES, default="none",
+                   help="sensor noise model, with its camera: kinect (Kinect v1 class, 320 x 240, "
+                   "fx 285), tof (Kinect v2 / Azure Kinect class, 512 x 424, fx 365), sr305 "
+                   "(Intel RealSense SR305, 640 x 480, fx 476, 0.125 mm units); none: no noise, "
+                   "the Kinect camera (default)")
     s.add_argument("--hand", choices=("right", "left"), default="right", help="default: right")
     s.add_argument("--scale", type=float, default=1.0, help="hand size factor (default: 1.0)")
     s.add_argument("--seed", type=int, default=0, help="seed of the motion drift and noise")
@@ -293,7 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("demo", help="render a synthetic sequence and a contact sheet of it",
                        description="The demo run by ./run.sh until the instrument app lands.")
     s.add_argument("--sequence", choices=SEQUENCES, default="grasp-rotation")
-    s.add_argument("--noise", choices=("none", "kinect"), default="kinect")
+    s.add_argument("--noise", choices=NOISES, default="kinect")
     s.add_argument("--out", default="out/demo", metavar="DIR", help="default: out/demo")
     s.set_defaults(func=cmd_demo)
 
@@ -341,20 +352,27 @@ def build_parser() -> argparse.ArgumentParser:
                        "Without a name: the whole tracker on the six sequences, clean and noisy, "
                        "beside the paper's figures.")
     s.add_argument("name", nargs="?", default="tracker",
-                   choices=("tracker", "real", "render", "parsing", "fingertips"), help="tracker (default): "
+                   choices=("tracker", "real", "render", "parsing", "fingertips", "variation"),
+                   help="tracker (default): "
                    "the whole tracker, pose errors and speed per stage, then the real recordings; "
                    "real: the real recordings of assets/real, label-free; render: renderer "
                    "speed at 320 x 240; parsing: detection + hand parsing on the six sequences "
-                   "(Table 1); fingertips: fingertip localization with its ablations")
+                   "(Table 1); fingertips: fingertip localization with its ablations; variation: "
+                   "the six motions crossed with hand scales, finger lengths, the left hand, wrist "
+                   "bends, palm tilts and the camera noise models (about 15 min; --quick: 2 to 3)")
     s.add_argument("--noise", action="append", choices=("kinect", "none"),
                    help="tracker: only this noise (repeatable; default: both)")
-    s.add_argument("--plots", metavar="DIR", help="tracker: write error curves and frame strips here")
+    s.add_argument("--plots", metavar="DIR", help="tracker, variation: write error curves and "
+                   "frame strips (tracker) or per-cell bars and curves (variation) here")
     s.add_argument("--frames", type=int, default=None,
-                   help="frames per sequence (default: all; render: 300)")
+                   help="frames per sequence (default: all; render: 300; variation: 150 per cell)")
+    s.add_argument("--quick", action="store_true",
+                   help="variation: one cell of each kind, 45 frames each")
     s.add_argument("--step", type=int, default=None,
                    help="evaluate every n-th frame (default: parsing 1, fingertips 3)")
     s.add_argument("--sequence", action="append", choices=SEQUENCES,
-                   help="tracker, parsing, fingertips: only this sequence (repeatable; default: all six)")
+                   help="tracker, parsing, fingertips, variation: only this sequence (repeatable; "
+                   "default: all six)")
     s.add_argument("--pictures", metavar="DIR", help="parsing, fingertips: save example pictures here")
     s.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     s.set_defaults(func=cmd_bench)

@@ -332,6 +332,10 @@ def run(name: str, json_path: str | None = None, **kw) -> dict:
         from .bench_real import bench_real, print_real
 
         fn, show = bench_real, print_real
+    elif name == "variation":
+        from .bench_variation import bench_variation, print_variation
+
+        fn, show = bench_variation, print_variation
     else:
         fn, show = BENCHES[name]
     res = fn(**kw)
