@@ -289,3 +289,18 @@ def test_a_fresh_tracker_starts_on_the_hand_not_the_body(name, least):
         palm = np.array(ann[str(i)]["palm_center"])
         on_hand += s.hand_found and np.hypot(*(s.detection.palm_px * 2 - palm)) < 30
     assert on_hand >= least
+
+
+def test_the_motion_prediction_turns_across_180_degrees():
+    # rz from 175 to -179 deg is a turn of +6 deg: the prediction goes on by half of it (the
+    # prediction gain) to -176, not back across the circle (adding raw Euler differences
+    # predicted -179 - 0.5 * 354 = 2 deg, a hand turned half a circle)
+    with Tracker(K) as tr:
+        last = Pose([0.0, 0.0, -0.5], np.radians([5.0, -3.0, -179.0]), np.zeros(len(ANGLE_NAMES)))
+        tr._previous = Pose(last.palm_center, np.radians([5.0, -3.0, 175.0]), last.angles)
+        tr._pose = last
+        p = tr._predicted()
+    rz = np.degrees(p.rotation[2])
+    turn = (rz - (-179.0) + 180.0) % 360.0 - 180.0
+    assert abs(turn - 3.0) < 0.3, rz
+    assert abs(np.degrees(p.rotation[0]) - 5.0) < 0.3 and abs(np.degrees(p.rotation[1]) + 3.0) < 0.3

@@ -157,6 +157,7 @@ def print_tracker(res: dict) -> None:
         line("local pose error deg", rows, lambda r: f"{r['local_pose_error_deg']:.2f}")
         line("global error rx/ry/rz deg", rows, lambda r: "/".join(f"{x:.1f}" for x in r["global_error_deg"]))
         line("global within 3 deg %", rows, lambda r: f"{r['global_within_3deg_pct']:.1f}")
+        line("wrist flex/dev error deg", rows, lambda r: "/".join(f"{x:.1f}" for x in r["wrist_error_deg"]))
         line("tips found % (20 mm)", rows, lambda r: f"{r['fingertips_found_pct']:.1f}")
         line("detected tip error mm", rows, lambda r: f"{r['fingertip_error_mm']:.1f}")
         line("model tip error mm", rows, lambda r: f"{r['model_fingertip_error_mm']:.1f}")

@@ -342,6 +342,12 @@ class ShapeConfig:
     straight_deg: float = 30.0
     #: a frozen shape thaws when the fit stays bad this many frames
     thaw_after: int = 45
+    #: the first start guesses the scale from the detected palm circle's radius: that of the
+    #: model's open hand at scale 1 (measured on renders: 42.6 mm, linear in the scale from
+    #: 0.8 to 1.2), unless within guess_tolerance of the current scale (real palms read some
+    #: 10 % larger than the model's: the SR305 hands, calibrated to 0.97, read 1.06 to 1.10)
+    palm_radius_m: float = 0.0426
+    guess_tolerance: float = 0.15
 
 
 @dataclass(frozen=True)

@@ -201,6 +201,8 @@ class Tracker:
         r = self.config.hypotheses.recover_after
         k, rest = divmod(self._bad, r)
         recover = not init and k > 0 and rest == 0 and (k & (k - 1)) == 0
+        if init:
+            self._guess_scale(det)
         if init or recover:
             # a start: this detection and the frame's other plausible objects (a body can be
             # nearer than the hand), each started; the one whose pose explains the depth best
@@ -237,6 +239,21 @@ class Tracker:
         timing["total"] = (time.perf_counter() - t0) * 1e3
         state.timing_ms = timing
         return state
+
+    def _guess_scale(self, det: Detection) -> None:
+        """Before the shape is estimated: a first guess of the hand's scale from the size of
+        the detected palm circle of an open hand (a start on a hand 20 % smaller than the model
+        otherwise fits the model's fingers into the wrong ones and the estimate goes astray)."""
+        est, cfg = self.shape_estimator, self.config.shape
+        if est.frozen or est.steps or est.fix_scale or det.palm_radius_m <= 0:
+            return
+        # only an open hand: fingers folded over the palm widen its circle
+        if open_hand_fingertips(det, self.K.fx, self.config.fingertips, self.model.shape.scale) is None:
+            return
+        guess = float(np.clip(det.palm_radius_m / cfg.palm_radius_m, *cfg.scale_range))
+        if abs(guess / self.model.shape.scale - 1.0) > cfg.guess_tolerance:
+            sh = self.model.shape
+            self.set_shape(HandShape(scale=guess, finger_scale=sh.finger_scale, hand=sh.hand))
 
     def _start(self, det: Detection, depth_mm: np.ndarray, timing: dict, init: bool):
         """The paper's stages on a (re)start, then the start's candidates against the depth
