@@ -105,43 +105,45 @@ def sr305_detection_picture(out: Path) -> None:
     viz.save_png(out, viz.grid(tiles, columns=4))
 
 
-def sr305_tracking_picture(out: Path) -> None:
-    """The tracker on the 8 real SR305 frames, cropped to the hand: the fitted model's
-    skeleton over the depth, reported fingertips as dots, annotated true tips as crosses."""
-    import json
+def sr305_fit_pictures(docs: Path) -> list[Path]:
+    """The tracker on each real recording of assets/real, frame by frame: the fitted model
+    over the depth (tracker.bench_real.fit_pictures), annotated tips as white rings."""
+    from tracker.bench_real import fit_pictures, recordings
+    from tracker.evaluate import track_recording
 
-    import cv2
+    return [fit_pictures(rec, track_recording(rec, None).lines, docs / f"fit_{rec.name}.png")
+            for rec in recordings()]
 
-    from tracker.camera import project
-    from tracker.io import RecordingReader
-    from tracker.model import FINGERS
+
+def variation_fit_picture(out: Path, frames: int = 45) -> None:
+    """The model over the depth on hands the six sequences do not hold (the quick cells of
+    bench variation: smaller and larger, finger lengths, left, a bent wrist, a tilted palm,
+    the ToF and SR305 noise models), the last of ``frames`` frames tracked from frame 0."""
+    from tracker import bench_variation as bv
+    from tracker.fit import segment_hand
+    from tracker.model import HandModel
+    from tracker.noise import noise_model
     from tracker.pipeline import Tracker
+    from tracker.render import Renderer
+    from tracker.synth import BACKGROUND_MM, FPS
 
-    rec = RecordingReader(ROOT / "assets" / "real" / "sr305-open-hand")
-    truth = json.loads((ROOT / "tests" / "data" / "sr305_annotations.json").read_text())["frames"]
     tiles = []
-    half = 150                                   # crop: 300 x 300 px around the palm
-    with Tracker(rec.intrinsics, hand="right") as tr:
-        for i in range(len(rec)):
-            d = rec.depth_mm(i)
-            s = tr.update(d, t=float(rec.timestamps[i]))
-            img = np.ascontiguousarray(viz.depth_image(d, span_mm=350))
-            true = truth[str(i)]["fingertips"]
-            for uv in true.values():
-                u, v = (int(round(x)) for x in uv)
-                cv2.drawMarker(img, (u, v), (255, 255, 255), cv2.MARKER_CROSS, 14, 2)
-            if not s.hand_found:
-                tiles.append(viz.caption(cv2.resize(img, (360, 360)), f"frame {i}: no hand"))
-                continue
-            img = viz.draw_skeleton(img, project(tr.model.forward(s.pose).joints, rec.intrinsics), 2)
-            img = viz.draw_fingertips(img, s.fingertips_px, radius=5)
-            ok = sum(s.fingertips_px[f] is not None and
-                     np.hypot(*(np.asarray(s.fingertips_px[f]) - true[f])) < 15 for f in FINGERS)
-            cu, cv = (int(round(x)) * tr._step for x in s.detection.palm_px)
-            pad = np.pad(img, ((half, half), (half, half), (0, 0)))
-            crop = pad[cv:cv + 2 * half, cu:cu + 2 * half]
-            tiles.append(viz.caption(cv2.resize(crop, (360, 360), interpolation=cv2.INTER_AREA),
-                                     f"frame {i}: {ok} of 5 tips within 15 px"))
+    for cell in bv.QUICK:
+        if cell.kind == "nominal":
+            continue
+        sensor = noise_model(cell.noise)
+        K = sensor.camera
+        poses = cell.poses(frames)
+        rng = np.random.default_rng(1)
+        with Renderer(K, HandModel(cell.shape), background_mm=BACKGROUND_MM) as scene, \
+                Tracker(K, hand=cell.hand) as tr:
+            for i, p in enumerate(poses):
+                depth = sensor.apply(scene.render(p, with_points=False).depth_mm, rng)
+                s = tr.update(depth, t=i / FPS)
+            with Renderer(K, tr.model) as show:
+                labels = show.render(s.pose, with_points=False).labels
+        pic = viz.fit_picture(depth, segment_hand(depth, K).mask, labels)
+        tiles.append(viz.fit_tile(pic, 260, f"{cell.sequence}, {cell.label}: scale {s.shape.scale:.2f}"))
     viz.save_png(out, viz.grid(tiles, columns=4))
 
 
@@ -151,6 +153,7 @@ if __name__ == "__main__":
     hand_model_picture(docs / "hand_model.png")
     sequences_picture(docs / "synthetic_sequences.png")
     sr305_detection_picture(docs / "sr305_detection.png")
-    sr305_tracking_picture(docs / "sr305_tracking.png")
+    fits = sr305_fit_pictures(docs)
+    variation_fit_picture(docs / "fit_variations.png")
     print("wrote docs/hand_model.png, docs/synthetic_sequences.png, docs/sr305_detection.png, "
-          "docs/sr305_tracking.png")
+          + ", ".join(str(p.relative_to(ROOT)) for p in fits) + ", docs/fit_variations.png")

@@ -11,7 +11,7 @@ from tracker.model import HandModel, HandShape, Pose
 from tracker.render import Renderer
 from tracker.synth import BACKGROUND_MM, SEQUENCES, KinectNoise, sequence_poses
 
-from .conftest import ROOT, REAL_DATA
+from .conftest import REAL_DATA
 
 SR305 = REAL_DATA / "sr305-open-hand"
 ANNOT = json.loads((REAL_DATA / "sr305-open-hand" / "annotations.json").read_text())["frames"]

@@ -3,7 +3,6 @@
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +12,8 @@ from tracker.evaluate import evaluate, read_track
 from tracker.io import RecordingReader
 from tracker.model import ANGLE_NAMES, FINGERS, HandModel, HandShape, Pose, euler_to_matrix
 from tracker.pipeline import Tracker
-from tracker.pose import FingerChains, PoseEstimator, palm_normal, palm_plane_inliers, rotation_from_vectors
+from tracker.chains import FingerChains
+from tracker.pose import PoseEstimator, palm_normal, palm_plane_inliers, rotation_from_vectors
 from tracker.render import Renderer
 from tracker.synth import BACKGROUND_MM, KinectNoise, render_sequence, sequence_poses
 
@@ -65,8 +65,12 @@ def test_palm_plane_ignores_fingers_in_front():
 
 @pytest.mark.parametrize("hand", ["right", "left"])
 def test_palm_icp_recovers_tilt_and_centre(hand):
+    # the palm ICP is off by default (the whole-pose refinement follows it); it is tested on
+    # with the iterations it had when it was the tracker's palm fit
+    from tracker.config import PoseConfig
+
     m = HandModel(HandShape(hand=hand))
-    est = PoseEstimator(K, m)
+    est = PoseEstimator(K, m, PoseConfig(palm_icp_iterations=3))
     truth = Pose([0.01, -0.01, -0.5], np.radians([8.0, -6.0, 30.0]), np.zeros(len(ANGLE_NAMES)))
     with Renderer(K, m, background_mm=BACKGROUND_MM) as scene:
         r = scene.render(truth)

@@ -9,7 +9,7 @@ import pytest
 from tracker.camera import Intrinsics
 from tracker.fit import region_points
 from tracker.hypotheses import start_poses
-from tracker.model import ANGLE_INDEX, FINGER_ANGLE_INDEX, FINGERS, HandModel, HandShape, Pose, euler_to_matrix
+from tracker.model import ANGLE_INDEX, FINGER_ANGLE_INDEX, HandModel, HandShape, Pose, euler_to_matrix
 from tracker.refine import N_PARAMS, FrameData, PoseRefiner
 from tracker.render import Renderer
 from tracker.synth import BACKGROUND_MM, KinectNoise, sequence_poses

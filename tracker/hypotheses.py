@@ -13,7 +13,7 @@ import numpy as np
 
 from .config import HypothesisConfig
 from .model import HandModel, Pose, euler_to_matrix, matrix_to_euler
-from .pose import FingerChains
+from .chains import FingerChains
 
 
 def _turned(pose: Pose, R: np.ndarray, local: bool) -> Pose:

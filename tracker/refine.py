@@ -33,7 +33,7 @@ from .config import RefineConfig
 from .fit import HandPoints, SkinDistance
 from .model import (ANGLE_INDEX, FINGERS, FOREARM_BONE, LABELS, N_BONES, WRIST_ANGLES,
                     HandModel, Kinematics, Pose, euler_to_matrix, matrix_to_euler)
-from .pose import FingerChains
+from .chains import FingerChains
 
 #: parameter layout: translation (3), rotation increment (3), free finger angles (5 x 3:
 #: flex0, abd0, flex1), wrist (flex, dev)

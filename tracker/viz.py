@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .model import FINGERS, FINGER_LABEL
+from .model import FINGERS, FINGER_LABEL, LABELS
 from .render import PART_COLORS
 
 _PALETTE = np.zeros((256, 3), np.uint8)
@@ -192,9 +192,10 @@ def fit_picture(depth_mm: np.ndarray, hand_mask: np.ndarray, model_labels: np.nd
     """The posed model over the depth (label-free fit, :mod:`tracker.fit`).
 
     The depth is grey; where the model lies over the hand's readings it is drawn in its
-    part colours; model where the camera sees no hand is dark blue, hand readings the model
-    leaves unexplained are bright red. ``crop``: cut to the hand and model's box plus this
-    margin (px); None keeps the whole frame.
+    part colours; palm and fingers where the camera sees no hand are dark blue, the model's
+    forearm there light grey (the measure leaves it out), hand readings the model leaves
+    unexplained bright red. ``crop``: cut to the hand and model's box plus this margin (px);
+    None keeps the whole frame.
     """
     d = np.asarray(depth_mm, float)
     g = depth_image(d)
@@ -203,6 +204,7 @@ def fit_picture(depth_mm: np.ndarray, hand_mask: np.ndarray, model_labels: np.nd
     both = model & hand_mask
     rgb[both] = (0.35 * rgb[both] + 0.65 * _PALETTE[model_labels[both]]).astype(np.uint8)
     rgb[model & ~hand_mask] = (30, 40, 150)
+    rgb[(model_labels == LABELS["forearm"]) & ~hand_mask] = (200, 200, 210)
     rgb[hand_mask & ~model] = (255, 40, 40)
     if crop is None:
         return rgb
