@@ -51,6 +51,7 @@ class FrameData:
     """What the refinement needs of one frame, computed once for every start tried on it."""
 
     points: np.ndarray          # (N, 3) the hand's points (subsampled)
+    dense: np.ndarray           # (M, 3) more of them, for the per-finger search
     mask: np.ndarray            # (H, W) bool, the hand's pixels
     depth_mm: np.ndarray        # (H, W) float32, the hand's readings (0 elsewhere)
     K: Intrinsics
@@ -61,17 +62,23 @@ class FrameData:
     #: the nearest-pixel labels are computed in the hand's box grown by this (px); a sample
     #: farther out is first brought to the box's edge
     margin_px = 24
+    #: the hand's points the per-finger search weighs (PoseRefiner.finger_search)
+    dense_points = 2000
 
     @classmethod
     def build(cls, hand: HandPoints, K: Intrinsics, max_points: int, slack_px: int = 0,
               seed: int = 0) -> "FrameData":
         """From the hand's points (``max_points`` of them drawn, seeded); the silhouette is the
         hand's pixels dilated by ``slack_px``."""
-        pts = hand.points
-        if len(pts) > max_points:      # evenly over the image, from a seeded offset
-            stride = len(pts) / max_points
+        def even(n):                   # evenly over the image, from a seeded offset
+            pts = hand.points
+            if len(pts) <= n:
+                return pts
+            stride = len(pts) / n
             start = np.random.default_rng(seed).random() * stride
-            pts = pts[(start + stride * np.arange(max_points)).astype(int)]
+            return pts[(start + stride * np.arange(n)).astype(int)]
+
+        pts = even(max_points)
         mask = hand.mask
         if slack_px > 0:    # sensors lose the silhouette's edge pixels: the skin may lie there
             mask = cv2.dilate(mask.astype(np.uint8), np.ones((2 * slack_px + 1,) * 2, np.uint8)) > 0
@@ -88,8 +95,8 @@ class FrameData:
         sv, su = np.nonzero(sub)
         table = np.zeros((lab.max() + 1, 2), np.int32)
         table[lab[sv, su]] = np.stack([su + u0, sv + v0], 1)
-        return cls(points=pts, mask=mask, depth_mm=hand.depth_mm, K=K, box=box, labels=lab,
-                   table=table)
+        return cls(points=pts, dense=even(cls.dense_points), mask=mask, depth_mm=hand.depth_mm, K=K,
+                   box=box, labels=lab, table=table)
 
     def nearest(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The nearest hand pixel (N, 2) (u, v) of pixels (u, v) (ints)."""
@@ -383,9 +390,12 @@ class PoseRefiner:
         """
         cfg, K, ch = self.cfg, frame.K, self.chains
         kin = self.model.forward(pose)
-        p = frame.points
+        p = frame.dense
         cap = cfg.data_cap_m
-        d_rigid = np.abs(self.skin.rigid_distance(p, kin)[0]).min(0)
+        d_rigid = np.abs(self.skin.rigid_distance(p, kin)[0])
+        # the forearm's points say nothing of the fingers and would drown them out
+        on_forearm = d_rigid[self._rigid_bones.tolist().index(FOREARM_BONE)] < d_rigid.min(0) + 1e-9
+        p, d_rigid = p[~on_forearm], d_rigid.min(0)[~on_forearm]
         d_fing = np.abs(self.skin.finger_distance(p, kin)[0]).reshape(len(p), 5, 3).min(2)   # (N, 5)
         # the nearest skin other than each finger
         others = np.empty((len(p), 5))
