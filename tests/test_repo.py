@@ -31,7 +31,7 @@ def test_every_readme_link_resolves_inside_the_repository():
         if re.match(r"[a-z]+://", link):
             continue
         path, _, anchor = link.partition("#")
-        target = (ROOT / path).resolve()
+        target = (ROOT / (path or "README.md")).resolve()      # "#section": the README's own
         assert target.is_relative_to(ROOT.resolve()), f"README links outside the repository: {link}"
         assert target.exists(), f"README links to a missing file: {link}"
         if anchor:
