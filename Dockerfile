@@ -1,7 +1,7 @@
 FROM python:3.11-slim-bookworm
 
 # System libraries: the same set as scripts/apt-packages.txt (tests/test_setup.py checks it).
-# EGL offscreen rendering for pyrender, PortAudio for sounddevice.
+# EGL offscreen rendering for pyrender, PortAudio for sounddevice, libusb for pyrealsense2.
 RUN apt-get update \
     && apt-get install -y --no-install-recommends \
         libegl1 \
@@ -9,6 +9,7 @@ RUN apt-get update \
         libgl1-mesa-dri \
         libgbm1 \
         libportaudio2 \
+        libusb-1.0-0 \
     && rm -rf /var/lib/apt/lists/*
 
 RUN useradd --create-home --uid 1000 --shell /bin/bash app
