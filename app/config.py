@@ -34,6 +34,12 @@ class GestureConfig:
     #: the frame before the firing one must already have risen this share of the threshold
     #: (a one-frame spike of the tracker fires nothing)
     confirm_fraction: float = 0.4
+    #: what fires a note: "distance" (the flexion rose by the threshold), "speed" (it rose by
+    #: strike_fraction of it and closes at strike_speed_mps or faster) or "peak" (it rose by
+    #: strike_fraction of it and its closing speed just peaked); compared by the benchmark
+    fire_on: str = "distance"
+    strike_fraction: float = 0.5
+    strike_speed_mps: float = 0.5
     #: another fingertip moving (in 3D, hand frame, over the window) more than this share of
     #: the firing finger's displacement, and more than others_floor_m, means a grasp, a bad
     #: hand frame or a neighbour dragged along by a flexion that just played
@@ -66,6 +72,40 @@ class GestureConfig:
     #: the sensitivity slider's range and default
     sensitivity: float = 1.0
     sensitivity_range: tuple[float, float] = (0.5, 2.0)
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """The meters' ranges and the calibration flow of the page (:mod:`app.calibration`)."""
+
+    #: before calibrating, each finger's meter spans its open level (0) to this flexion (m)
+    default_range_m: float = 0.1
+    #: step 1: the open hand is watched for this long (s, the source's clock); each finger's
+    #: open level is this percentile of its flexion then (a finger that moves does not count)
+    open_s: float = 1.5
+    open_percentile: float = 25.0
+    #: step 2: a finger counts as flexed once it rose this far above its open level, more
+    #: than any other finger, and came back half way; fingers not flexed within flex_timeout_s
+    #: keep the range they had
+    min_range_m: float = 0.03
+    flex_timeout_s: float = 30.0
+    #: the calibrated threshold is this share of a finger's range, kept within the bounds (m)
+    threshold_fraction: float = 0.4
+    threshold_range_m: tuple[float, float] = (0.02, 0.07)
+    #: a note's flash on its meter lasts this long (s)
+    flash_s: float = 0.35
+
+
+@dataclass(frozen=True)
+class MidiConfig:
+    """MIDI out (:mod:`app.midi`)."""
+
+    #: the virtual output port ``--midi`` opens
+    virtual_name: str = "Water Oscillator"
+    #: the first finger's (the thumb's) control change; the others follow (20 to 24)
+    cc_first: int = 20
+    #: the channel unless --midi-channel says otherwise (1 to 16)
+    channel: int = 1
 
 
 @dataclass(frozen=True)
@@ -130,6 +170,12 @@ class SourceConfig:
     camera_frame_timeout_s: float = 2.0
     #: the synthetic hand's frame rate (virtual time per frame)
     synthetic_fps: float = 30.0
+    #: the RealSense search and start must finish within these (s); its depth stream's size
+    #: and rate (D400 and SR300/SR305 both give 640 x 480 at 30 fps)
+    realsense_search_s: float = 3.0
+    realsense_connect_s: float = 10.0
+    realsense_size: tuple[int, int] = (640, 480)
+    realsense_fps: int = 30
 
 
 @dataclass(frozen=True)
@@ -186,6 +232,8 @@ class AppConfig:
     """All sections together."""
 
     gestures: GestureConfig = field(default_factory=GestureConfig)
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
+    midi: MidiConfig = field(default_factory=MidiConfig)
     water: WaterConfig = field(default_factory=WaterConfig)
     sound: SoundConfig = field(default_factory=SoundConfig)
     sources: SourceConfig = field(default_factory=SourceConfig)

@@ -27,6 +27,9 @@ from tracker.model import FINGERS, HandModel, Pose, euler_to_matrix
 
 from .config import GestureConfig
 
+#: the rules a note may fire by (``GestureConfig.fire_on``; :meth:`GestureRecognizer._strikes`)
+FIRE_RULES = ("distance", "speed", "peak")
+
 
 @dataclass(frozen=True)
 class Note:
@@ -189,23 +192,42 @@ class GestureRecognizer:
     """
 
     def __init__(self, config: GestureConfig = GestureConfig(), model: HandModel | None = None):
+        if config.fire_on not in FIRE_RULES:
+            raise ValueError(f"fire_on must be one of {', '.join(FIRE_RULES)}, got {config.fire_on!r}")
         self.config = config
         self.sensitivity = config.sensitivity
         self.model = model or HandModel()
         self.directions, self.straight = flexion_directions(self.model)
+        #: each finger's open level (m, added to the model's straight finger) and threshold
+        #: at sensitivity 1 (m): the model's and config's until :meth:`set_calibration`
+        self.open_m = np.zeros(len(FINGERS))
+        self.base_threshold_m = np.full(len(FINGERS), config.threshold_m)
+        self.released: list[int] = []
         self.reset()
 
     @property
-    def threshold_m(self) -> float:
-        """The displacement that fires a note at the current sensitivity."""
-        return self.config.threshold_m / max(self.sensitivity, 1e-3)
+    def threshold_m(self) -> np.ndarray:
+        """(5,) the displacement that fires each finger's note at the current sensitivity."""
+        return self.base_threshold_m / max(self.sensitivity, 1e-3)
 
     def set_sensitivity(self, value: float) -> None:
         lo, hi = self.config.sensitivity_range
         self.sensitivity = float(np.clip(value, lo, hi))
 
+    def set_calibration(self, open_m, threshold_m) -> None:
+        """Each finger's open level and threshold (m, at sensitivity 1), from a player's
+        calibration (:mod:`app.calibration`): flexions are measured from the open level."""
+        open_m, threshold_m = np.asarray(open_m, float), np.asarray(threshold_m, float)
+        if open_m.shape != (len(FINGERS),) or threshold_m.shape != (len(FINGERS),) \
+                or not np.all(np.isfinite(open_m)) or not np.all(threshold_m > 0):
+            raise ValueError("a calibration needs five finite open levels and five positive thresholds")
+        self.open_m, self.base_threshold_m = open_m.copy(), threshold_m.copy()
+
     def reset(self) -> None:
-        """Forget every trajectory (the hand was lost); all fingers re-armed."""
+        """Forget every trajectory (the hand was lost); all fingers re-armed (a finger that
+        had played is in :attr:`released`)."""
+        fingers = getattr(self, "fingers", [])
+        self.released = sorted(set(self.released) | {i for i, f in enumerate(fingers) if not f.armed})
         self.fingers = [_Finger() for _ in FINGERS]
         self._last: Observation | None = None
         self._quiet_until = -np.inf
@@ -225,10 +247,15 @@ class GestureRecognizer:
         local[far] = np.nan
         return local
 
-    def flexion(self, obs: Observation) -> np.ndarray:
-        """(5,) flexion ``s`` (m) of each finger: 0 straight, about 0.1 when bent by 45 degrees;
-        NaN where a tip is missing."""
+    def raw_flexion(self, obs: Observation) -> np.ndarray:
+        """(5,) flexion of each finger from the model's straight finger (m), whatever the
+        calibration; NaN where a tip is missing."""
         return np.einsum("ij,ij->i", self.local_tips(obs), self.directions) - self.straight
+
+    def flexion(self, obs: Observation) -> np.ndarray:
+        """(5,) flexion ``s`` (m) of each finger: 0 at its open level (straight, or as
+        calibrated), about 0.1 when bent by 45 degrees; NaN where a tip is missing."""
+        return self.raw_flexion(obs) - self.open_m
 
     def _palm_jumped(self, obs: Observation) -> bool:
         prev = self._last
@@ -252,6 +279,7 @@ class GestureRecognizer:
     def update(self, obs: Observation | None) -> list[Note]:
         """Feed one frame (None: no hand); returns the notes it fires (usually none)."""
         c = self.config
+        self.released = []
         if obs is None:
             self.reset()
             return []
@@ -264,15 +292,18 @@ class GestureRecognizer:
             self._intervals.append(t - self._last.t)
         self._last = obs
         local = self.local_tips(obs)
-        s = np.einsum("ij,ij->i", local, self.directions) - self.straight
+        s = np.einsum("ij,ij->i", local, self.directions) - self.straight - self.open_m
+        self.raw = s + self.open_m               # the meters' input (app.calibration)
         n = len(FINGERS)
         rise, prev_rise, speed, moved = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+        now_speed, last_speed = np.zeros(n), np.zeros(n)
         for i, f in enumerate(self.fingers):
             if np.isfinite(s[i]):
                 f.history.append((t, float(s[i]), local[i].copy()))
             while f.history and f.history[0][0] < t - c.history_s:
                 f.history.popleft()
-            self._rearm(f, s[i], t)
+            if self._rearm(f, s[i], t):
+                self.released.append(i)
             if not np.isfinite(s[i]):
                 continue
             ts, ss, sf, ps, pf = self._window(f, t)
@@ -283,19 +314,22 @@ class GestureRecognizer:
             rise[i], prev_rise[i] = ss[-1] - base, ss[-2] - base
             # the fastest closing between two frames since the window's lowest point
             if j < len(ts) - 1:
-                speed[i] = float(np.max(np.diff(sf[j:]) / np.maximum(np.diff(ts[j:]), 1e-3)))
+                v = np.diff(sf[j:]) / np.maximum(np.diff(ts[j:]), 1e-3)
+                speed[i], now_speed[i] = float(np.max(v)), float(v[-1])
+                last_speed[i] = float(v[-2]) if len(v) > 1 else 0.0
             moved[i] = float(np.max(np.linalg.norm(pf - local[i], axis=1)))
         self.diagnostics = {"t": t, "s": s, "rise": rise, "prev_rise": prev_rise, "moved": moved,
-                            "speed": speed,
+                            "speed": speed, "now_speed": now_speed,
                             "armed": [f.armed for f in self.fingers], "quiet": t < self._quiet_until}
         if t < self._quiet_until:
             return []
         notes = []
-        thr = self.threshold_m
+        thr_all = self.threshold_m
         for i, f in enumerate(self.fingers):
+            thr = thr_all[i]
             if not f.armed or t - f.fired_t < c.refractory_s:
                 continue
-            if rise[i] < thr or prev_rise[i] < c.confirm_fraction * thr:
+            if not self._strikes(rise[i], prev_rise[i], now_speed[i], last_speed[i], thr):
                 continue
             if s[i] - rise[i] > c.start_open_m:
                 continue          # not from an extended finger: a bent one's tracking jitter
@@ -326,15 +360,39 @@ class GestureRecognizer:
         d = np.linalg.norm(np.vstack(points) - obs.tips[i], axis=1)
         return bool(np.nanmin(d, initial=np.inf) < self.config.min_tip_separation_m)
 
-    def _rearm(self, f: _Finger, s: float, t: float) -> None:
+    def _strikes(self, rise: float, prev_rise: float, now_speed: float, last_speed: float,
+                 thr: float) -> bool:
+        """Whether a finger's flexion fires now, by the rule ``config.fire_on``.
+
+        ``distance``: it rose by the threshold (and the frame before was already
+        ``confirm_fraction`` of the way). ``speed``: it rose by ``strike_fraction`` of the
+        threshold and closes at ``strike_speed_mps`` or faster now. ``peak``: it rose by
+        ``strike_fraction`` of the threshold and its closing speed has just passed its peak
+        (it slows down: the moment of the strike). The later two also fire on the distance.
+        """
+        c = self.config
+        if prev_rise < c.confirm_fraction * thr * (c.strike_fraction if c.fire_on != "distance" else 1.0):
+            return False
+        if rise >= thr:
+            return True
+        if c.fire_on == "distance" or rise < c.strike_fraction * thr:
+            return False
+        if c.fire_on == "speed":
+            return now_speed >= c.strike_speed_mps
+        return last_speed >= c.min_speed_mps and now_speed < last_speed
+
+    def _rearm(self, f: _Finger, s: float, t: float) -> bool:
+        """Re-arm a finger that played once it has come back (or after a timeout); True when
+        it is re-armed now (its note is released)."""
         if f.armed:
-            return
+            return False
         if np.isfinite(s):
             f.peak = max(f.peak, s)
             if s <= f.peak - self.config.rearm_fraction * (f.peak - f.base):
                 f.armed = True
         if t - f.fired_t > self.config.rearm_timeout_s:
             f.armed = True
+        return f.armed
 
 
 if __name__ == "__main__":   # python -m app.gestures bench ...

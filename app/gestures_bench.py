@@ -8,6 +8,12 @@ of notes that match an event, recall the share of events that got a note, and th
 from the start of the flexion to the frame that fired the note. Slow flexions and whole-hand
 moves are in the performances but expect no note. The same performances with the ground-truth
 fingertips (no tracker) are scored too, as a reference for the recognizer alone.
+
+Timing: each matched note's delay from the flexion's start and from its peak speed (half way
+through the curl), their median and spread (standard deviation: the jitter), on the source's
+clock; live, a note also waits for its frame to be tracked and recognized, which is timed per
+frame. Every firing rule of :data:`app.gestures.FIRE_RULES` is scored on the same tracked
+frames, so the rules are compared on equal terms.
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -37,7 +43,8 @@ class Score:
     events: int = 0
     notes: int = 0
     matched: int = 0
-    delays_s: list = field(default_factory=list)
+    delays_s: list = field(default_factory=list)        # from the flexion's start
+    peak_delays_s: list = field(default_factory=list)   # from its peak speed (may be < 0)
     false_notes: list = field(default_factory=list)     # (performance, finger, t)
     missed: list = field(default_factory=list)          # (performance, finger, t)
 
@@ -46,6 +53,7 @@ class Score:
         self.notes += other.notes
         self.matched += other.matched
         self.delays_s += other.delays_s
+        self.peak_delays_s += other.peak_delays_s
         self.false_notes += other.false_notes
         self.missed += other.missed
 
@@ -61,12 +69,22 @@ class Score:
     def median_delay_ms(self) -> float:
         return float(np.median(self.delays_s) * 1e3) if self.delays_s else float("nan")
 
+    def timing_ms(self) -> dict:
+        """Median, standard deviation (the jitter) and p90 of both delays (ms; None without notes)."""
+        out = {}
+        for key, values in (("start", self.delays_s), ("peak", self.peak_delays_s)):
+            d = np.asarray(values) * 1e3
+            out[key] = {"median": round(float(np.median(d)), 1), "sd": round(float(np.std(d)), 1),
+                        "p90": round(float(np.percentile(d, 90)), 1)} if d.size else None
+        return out
+
     def to_json(self) -> dict:
         d = np.asarray(self.delays_s) * 1e3
         return {"events": self.events, "notes": self.notes, "matched": self.matched,
                 "precision": round(self.precision, 4), "recall": round(self.recall, 4),
                 "median_delay_ms": round(self.median_delay_ms, 1),
                 "p90_delay_ms": round(float(np.percentile(d, 90)), 1) if d.size else None,
+                "delay_ms": self.timing_ms(),
                 "false_notes": [list(x) for x in self.false_notes],
                 "missed": [list(x) for x in self.missed]}
 
@@ -89,6 +107,7 @@ def score(name: str, expected, notes) -> Score:
             used.add(best)
             s.matched += 1
             s.delays_s.append(max(notes[best].t - e.t, 0.0))
+            s.peak_delays_s.append(notes[best].t - e.peak_speed_t)
     s.false_notes = [(name, n.finger, round(n.t, 3)) for k, n in enumerate(notes) if k not in used]
     return s
 
@@ -104,7 +123,7 @@ def truth_states(perf, model) -> list:
 
 
 def tracked_states(perf, hand: str = "right", seed: int = 0, progress=None):
-    """Render ``perf`` with Kinect noise and run the real tracker; (states, tracker ms)."""
+    """Render ``perf`` with Kinect noise and run the real tracker; (states, tracker ms per frame)."""
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     from tracker.camera import Intrinsics
     from tracker.model import HandModel, HandShape
@@ -130,8 +149,9 @@ def tracked_states(perf, hand: str = "right", seed: int = 0, progress=None):
     return states, ms
 
 
-def recognize(states, config=None, model=None) -> list:
-    """Run a fresh recognizer over a performance's states (frame i at t = i / FPS)."""
+def recognize(states, config=None, model=None, timing: list | None = None) -> list:
+    """Run a fresh recognizer over a performance's states (frame i at t = i / FPS); with
+    ``timing``, append each frame's recognition time (ms) to it."""
     from .config import GestureConfig
     from .gestures import GestureRecognizer, observe
 
@@ -139,45 +159,70 @@ def recognize(states, config=None, model=None) -> list:
     rec = GestureRecognizer(config, model)
     notes = []
     for i, st in enumerate(states):
+        t0 = time.perf_counter()
         notes += rec.update(observe(i / FPS, st, config.tip_source))
+        if timing is not None:
+            timing.append((time.perf_counter() - t0) * 1e3)
     return notes
 
 
 def run(performances=None, with_tracker: bool = True, progress=None) -> dict:
-    """Score every performance; returns the JSON report."""
+    """Score every performance with every firing rule; returns the JSON report.
+
+    ``report["truth"]`` and ``report["tracker"]`` hold the default rule's scores
+    (``GestureConfig.fire_on``), ``report["rules"][rule]`` every rule's.
+    """
     from tracker.model import HandModel
 
+    from .config import GestureConfig
+    from .gestures import FIRE_RULES
     from .performance import benchmark_performances
 
     performances = performances or benchmark_performances()
     model = HandModel()
-    report = {"fps": FPS, "match_window_s": MATCH_WINDOW_S, "performances": {}}
-    totals = {"truth": Score(), "tracker": Score()}
-    tracker_ms = []
+    default = GestureConfig().fire_on
+    configs = {rule: replace(GestureConfig(), fire_on=rule) for rule in FIRE_RULES}
+    report = {"fps": FPS, "match_window_s": MATCH_WINDOW_S, "default_rule": default,
+              "performances": {}, "rules": {}}
+    kinds = ("truth", "tracker") if with_tracker else ("truth",)
+    totals = {(k, r): Score() for k in kinds for r in FIRE_RULES}
+    tracker_ms, recognize_ms = [], []
     for perf in performances:
         entry = {"frames": int(round(perf.duration * FPS)), "expected_notes": len(perf.expected)}
-        sc = score(perf.name, perf.expected, recognize(truth_states(perf, model), model=model))
-        totals["truth"].add(sc)
-        entry["truth"] = sc.to_json()
+        states = {"truth": truth_states(perf, model)}
         if with_tracker:
-            states, ms = tracked_states(perf, progress=progress)
+            states["tracker"], ms = tracked_states(perf, progress=progress)
             tracker_ms += ms
-            sc = score(perf.name, perf.expected, recognize(states, model=model))
-            totals["tracker"].add(sc)
-            entry["tracker"] = sc.to_json()
-            entry["hand_found"] = round(float(np.mean([s.hand_found for s in states])), 4)
+            entry["hand_found"] = round(float(np.mean([s.hand_found for s in states["tracker"]])), 4)
+        for kind in kinds:
+            for rule, config in configs.items():
+                timing = recognize_ms if (kind, rule) == ("tracker", default) else None
+                sc = score(perf.name, perf.expected, recognize(states[kind], config, model, timing))
+                totals[kind, rule].add(sc)
+                if rule == default:
+                    entry[kind] = sc.to_json()
         report["performances"][perf.name] = entry
-    report["truth"] = totals["truth"].to_json()
+    for rule in FIRE_RULES:
+        report["rules"][rule] = {kind: totals[kind, rule].to_json() for kind in kinds}
+    report.update(report["rules"][default])
     if with_tracker:
-        report["tracker"] = totals["tracker"].to_json()
         report["tracker_ms_median"] = round(float(np.median(tracker_ms)), 1)
-        # a live note also waits for the frame's own tracking
+        live = np.asarray(tracker_ms) + np.asarray(recognize_ms)
+        # a live note also waits for its frame to be tracked and recognized
+        report["frame_ms"] = {"median": round(float(np.median(live)), 1),
+                              "sd": round(float(np.std(live)), 1),
+                              "p90": round(float(np.percentile(live, 90)), 1)}
         report["tracker"]["median_delay_live_ms"] = round(
-            report["tracker"]["median_delay_ms"] + report["tracker_ms_median"], 1)
+            report["tracker"]["median_delay_ms"] + report["frame_ms"]["median"], 1)
     return report
 
 
+def _ms(x) -> str:
+    return "-" if x is None or x != x else f"{x:.0f} ms"
+
+
 def _table(report: dict) -> str:
+    """The scores of the default rule per performance, then the timing of every rule."""
     rows = ["| fingertips | performance | events | notes | precision | recall | median delay |",
             "| --- | --- | --- | --- | --- | --- | --- |"]
     for kind in ("tracker", "truth"):
@@ -186,9 +231,23 @@ def _table(report: dict) -> str:
         for name, e in list(report["performances"].items()) + [("all", {kind: report[kind]})]:
             s = e[kind]
             label = "real tracker" if kind == "tracker" else "ground truth"
-            delay = "-" if s["median_delay_ms"] != s["median_delay_ms"] else f"{s['median_delay_ms']:.0f} ms"
             rows.append(f"| {label} | {name} | {s['events']} | {s['notes']} | "
-                        f"{100 * s['precision']:.1f} % | {100 * s['recall']:.1f} % | {delay} |")
+                        f"{100 * s['precision']:.1f} % | {100 * s['recall']:.1f} % | "
+                        f"{_ms(s['median_delay_ms'])} |")
+    rows += ["", "| fingertips | fires on | precision | recall | delay from start, median (sd) "
+             "| delay from peak speed, median (sd) | p90 from peak |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for kind in ("tracker", "truth"):
+        for rule, by_kind in report["rules"].items():
+            if kind not in by_kind:
+                continue
+            s = by_kind[kind]
+            label = "real tracker" if kind == "tracker" else "ground truth"
+            mark = " (default)" if rule == report["default_rule"] else ""
+            st, pk = s["delay_ms"]["start"], s["delay_ms"]["peak"]
+            rows.append(f"| {label} | {rule}{mark} | {100 * s['precision']:.1f} % | {100 * s['recall']:.1f} % | "
+                        + (f"{st['median']:.0f} ({st['sd']:.0f}) ms | {pk['median']:.0f} ({pk['sd']:.0f}) ms | "
+                           f"{pk['p90']:.0f} ms |" if st else "- | - | - |"))
     return "\n".join(rows)
 
 
@@ -212,10 +271,11 @@ def main(argv: list[str] | None = None) -> int:
     print(_table(report))
     if "tracker" in report:
         r = report["tracker"]
-        print(f"\nreal tracker: precision {100 * r['precision']:.1f} %, recall {100 * r['recall']:.1f} %, "
-              f"median delay {r['median_delay_ms']:.0f} ms from the flexion's start "
-              f"(+ {report['tracker_ms_median']:.0f} ms tracking per frame live); "
-              f"{report['seconds']:.0f} s")
+        f = report["frame_ms"]
+        print(f"\nreal tracker, fires on {report['default_rule']}: precision {100 * r['precision']:.1f} %, "
+              f"recall {100 * r['recall']:.1f} %, median delay {r['median_delay_ms']:.0f} ms from the "
+              f"flexion's start; live, each frame also takes {f['median']:.0f} ms (sd {f['sd']:.0f}, "
+              f"p90 {f['p90']:.0f}) to track and recognize; {report['seconds']:.0f} s")
         for what in ("false_notes", "missed"):
             if r[what]:
                 print(f"{what.replace('_', ' ')}: " + ", ".join(f"{p} {f} @{t:.2f}s" for p, f, t in r[what]))

@@ -31,23 +31,40 @@ import numpy as np
 
 from .browser_audio import LoggedNote
 from .config import AppConfig
-from .gestures import GestureRecognizer, Note, observe
+from .fingers import FingerPlay
+from .gestures import Note
 from .messages import MessageLog, one_line
+from .outputs import FrameOut, Outputs
 from .recorder import Recorder
 from .sources import Source
 from .water import WaterSurface
 
 log = logging.getLogger("app")
 
-#: builds a tracker for a source: (intrinsics, hand) -> object with update(depth_mm, t=) and .model
-TrackerFactory = Callable[[Any, str], Any]
+#: builds a tracker for a source: (intrinsics, hand, shape=None) -> object with
+#: update(depth_mm, t=) and .model; ``shape`` is the session's hand shape, when one was estimated
+TrackerFactory = Callable[..., Any]
 
 
-def default_tracker_factory(intrinsics, hand: str):
-    """The real tracker (:class:`tracker.pipeline.Tracker`)."""
+def default_tracker_factory(intrinsics, hand: str, shape=None):
+    """The real tracker (:class:`tracker.pipeline.Tracker`), calibrating the hand's shape from
+    ``shape`` (the session's) or the model's."""
     from tracker.pipeline import Tracker
 
-    return Tracker(intrinsics, hand=hand)
+    return Tracker(intrinsics, hand=hand, shape=shape)
+
+
+def shape_estimated(tracker) -> bool:
+    """Whether ``tracker`` has estimated its hand's shape (its estimator took a step)."""
+    return getattr(getattr(tracker, "shape_estimator", None), "steps", 0) > 0
+
+
+def hand_length_mm(model) -> float:
+    """Wrist to middle fingertip of ``model``'s open hand (mm): about 190 mm at scale 1."""
+    from tracker.model import JOINT_NAMES, Pose
+
+    joints = model.forward(Pose(palm_center=np.zeros(3))).joints
+    return float(np.linalg.norm(joints[JOINT_NAMES.index("middle_tip")] - joints[JOINT_NAMES.index("wrist")]) * 1e3)
 
 
 @dataclass
@@ -65,6 +82,11 @@ class Snapshot:
     fps: float = 0.0
     t: float = 0.0
     dropped: int = 0                # frames the source lost (camera queue)
+    fit: Any = None                 # the tracker's fit of the frame (tracker.fit.Fit) or None
+    levels: np.ndarray | None = None    # (5,) the meters: each finger's flexion 0..1 (NaN: unknown)
+    #: the hand's shape: "model" (not estimated yet), "estimating" or "settled"; its length (mm)
+    shape_state: str = "model"
+    hand_length_mm: float = 0.0
 
 
 def _close(obj) -> None:
@@ -86,11 +108,12 @@ class Instrument:
     tracker_factory : builds the tracker for each source.
     local_sound : LocalSound or None.
     record : folder for ``--record`` or None.
+    outputs : the MIDI and OSC outputs (:class:`~app.outputs.Outputs`), closed by :meth:`stop`.
     """
 
     def __init__(self, config: AppConfig, open_source: Callable[[str], Source],
                  tracker_factory: TrackerFactory = default_tracker_factory, local_sound=None,
-                 record=None):
+                 record=None, outputs: Outputs | None = None):
         self.config = config
         self._open_source = open_source
         self._factory = tracker_factory
@@ -99,7 +122,13 @@ class Instrument:
         self.recorder = Recorder(record, config.record, self.messages.report) if record else None
         self.sound_on = True
         self.volume = config.sound.volume
-        self.sensitivity = config.gestures.sensitivity
+        self.fingers = FingerPlay(config)
+        self.outputs = outputs or Outputs()
+        self.outputs._report = self.messages.report
+        #: the session's hand shape: the last one a tracker estimated (given to the next tracker)
+        self.session_shape = None
+        self._commands: deque[str] = deque()
+        self.flashes = np.full(5, -np.inf)      # time.monotonic() of each finger's last note
         self.water = WaterSurface(config.water)
         self.notes: deque[LoggedNote] = deque(maxlen=config.ui.feed_length)
         self.note_count = 0
@@ -112,7 +141,6 @@ class Instrument:
         self._spec: str | None = None
         self._tracker = None
         self._tracker_K = None
-        self._recognizer: GestureRecognizer | None = None
         self._ended = False
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -141,10 +169,19 @@ class Instrument:
         """Whether the playing thread is alive."""
         return self._thread is not None and self._thread.is_alive()
 
+    @property
+    def sensitivity(self) -> float:
+        return self.fingers.sensitivity
+
     def set_sensitivity(self, value: float) -> None:
-        self.sensitivity = float(value)
-        if self._recognizer is not None:
-            self._recognizer.set_sensitivity(value)
+        self.fingers.set_sensitivity(value)
+
+    def request(self, command: str) -> None:
+        """Ask the playing thread (which owns the tracker) to ``"recalibrate"`` the hand's
+        shape, ``"calibrate"`` the fingers or ``"cancel"`` a calibration."""
+        if command not in ("recalibrate", "calibrate", "cancel"):
+            raise ValueError(f"unknown command {command!r}")
+        self._commands.append(command)
 
     def set_sound(self, on: bool) -> None:
         self.sound_on = bool(on)
@@ -157,8 +194,9 @@ class Instrument:
             self.local_sound.volume = self.volume
 
     @property
-    def threshold_mm(self) -> float:
-        return self.config.gestures.threshold_m / max(self.sensitivity, 1e-3) * 1e3
+    def threshold_mm(self) -> np.ndarray:
+        """(5,) each finger's threshold (mm) at the current sensitivity."""
+        return np.asarray(self.fingers.ranges.threshold_m) / max(self.sensitivity, 1e-3) * 1e3
 
     def snapshot(self) -> Snapshot:
         with self._lock:
@@ -188,6 +226,7 @@ class Instrument:
             self.recorder.close()
         if self.local_sound is not None:
             self.local_sound.close()
+        self.outputs.close()
 
     # ---- the playing thread
     def _set(self, **kw) -> None:
@@ -199,8 +238,29 @@ class Instrument:
         self._set(status=status or text)
 
     def _drop_tracker(self) -> None:
+        self._keep_shape(self._tracker)
         _close(self._tracker)
-        self._tracker = self._tracker_K = self._recognizer = None
+        self._tracker = self._tracker_K = None
+        self.fingers.use_model(None)
+
+    def _keep_shape(self, tracker) -> None:
+        """Keep ``tracker``'s hand shape for the session, if it estimated one."""
+        if tracker is not None and shape_estimated(tracker):
+            self.session_shape = tracker.model.shape
+
+    def _run_commands(self) -> None:
+        while self._commands:
+            command = self._commands.popleft()
+            if command == "recalibrate":
+                if self._tracker is not None and hasattr(self._tracker, "recalibrate"):
+                    self._tracker.recalibrate()
+                    self.messages.report("info", "estimating the hand's size anew")
+            elif command == "calibrate":
+                self.fingers.start_calibration()
+                self.messages.report("info", "calibrating: open the hand, then flex each finger once")
+            elif self.fingers.calibrating:
+                self.fingers.cancel_calibration()
+                self.messages.report("info", self.fingers.last_calibration)
 
     def _close_source(self) -> None:
         self._drop_tracker()
@@ -228,12 +288,14 @@ class Instrument:
         request = self._take_request()
         if request is not None:
             self._switch(*request)
+        self._run_commands()
         src = self._source
         if src is None or self._ended:
             self._stop.wait(0.05)
             return
         try:
             frame = src.read()
+            arrived = time.perf_counter()
         except Exception as e:  # noqa: BLE001 - SourceError, or a device's own error
             self._frame_failed(f"reading {src.name} failed", e, tracker_fault=False)
             return
@@ -246,6 +308,7 @@ class Instrument:
             self.recorder.add(src, frame)       # before tracking: every frame delivered is kept
         if not src.realtime:
             self._wait_for(frame.t)
+            arrived = time.perf_counter()        # the frame is due now
         try:
             if self._tracker is None or src.intrinsics != self._tracker_K:   # a new frame size
                 self._drop_tracker()
@@ -255,26 +318,37 @@ class Instrument:
             self._frame_failed(f"tracking frame {frame.index} of {src.name} failed", e)
             return
         try:
-            notes = self._recognizer.update(observe(frame.t, state, self.config.gestures.tip_source))
+            out = self.fingers.update(frame.t, state, arrived)
         except Exception as e:  # noqa: BLE001 - its state may be broken: a fresh one
-            self._recognizer = self._new_recognizer(self._tracker)
+            self.fingers.use_model(self._tracker.model)
             self._frame_failed(f"recognizing gestures in frame {frame.index} failed", e)
             return
         self._failures, self._rebuilt = 0, False
-        for note in notes:
+        for note in out.notes:
             self._emit(note)
-        self._show_frame(src, frame, state)
+        self.outputs.send(out)
+        self._show_frame(src, frame, state, out)
 
-    def _show_frame(self, src: Source, frame, state) -> None:
+    def _show_frame(self, src: Source, frame, state, out: FrameOut) -> None:
         self.frames_played += 1
         now = time.monotonic()
         self._frame_walls.append(now)
         w = self._frame_walls
         fps = (len(w) - 1) / (w[-1] - w[0]) if len(w) > 1 and w[-1] > w[0] else 0.0
+        tracker = self._tracker
+        self._keep_shape(tracker)
+        estimator = getattr(tracker, "shape_estimator", None)
+        shape_state = "model" if not shape_estimated(tracker) and self.session_shape is None else \
+            "settled" if estimator is not None and estimator.frozen else "estimating"
+        model = tracker.model
+        length = self._snapshot.hand_length_mm if model is self._snapshot.model and \
+            self._snapshot.hand_length_mm else hand_length_mm(model)
         self._set(frames=self._snapshot.frames + 1, hand_found=bool(state.hand_found),
                   pose=state.pose if state.hand_found else None,
                   points=getattr(state, "points", None), timing_ms=dict(state.timing_ms),
-                  fps=fps, t=frame.t, status="playing", dropped=src.dropped)
+                  fps=fps, t=frame.t, status="playing", dropped=src.dropped,
+                  fit=getattr(state, "fit", None) if state.hand_found else None,
+                  levels=out.levels, model=model, shape_state=shape_state, hand_length_mm=length)
 
     # ---- failures
     def _frame_failed(self, what: str, e: Exception, tracker_fault: bool = True) -> None:
@@ -328,6 +402,7 @@ class Instrument:
             self._not_switched(spec, f"could not open {wanted}: {one_line(e)}", keep)
             return
         previous = (self._source, self._tracker, self._tracker_K, self._spec)
+        self._keep_shape(self._tracker)          # the new tracker starts from the hand's shape
         self._source, self._spec = source, spec or getattr(source, "spec", None)
         try:
             self._build_tracker(source)
@@ -353,16 +428,12 @@ class Instrument:
         self._spec = spec
         self._give_up(text)
 
-    def _new_recognizer(self, tracker) -> GestureRecognizer:
-        recognizer = GestureRecognizer(self.config.gestures, tracker.model)
-        recognizer.set_sensitivity(self.sensitivity)
-        return recognizer
-
     def _build_tracker(self, source: Source) -> None:
-        """A tracker (and recognizer) for ``source``'s frames; raises what the factory raises."""
-        tracker = self._factory(source.intrinsics, source.hand)
+        """A tracker (and recognizer) for ``source``'s frames, given the session's hand shape;
+        raises what the factory raises."""
+        tracker = self._factory(source.intrinsics, source.hand, shape=self.session_shape)
         self._tracker, self._tracker_K = tracker, source.intrinsics
-        self._recognizer = self._new_recognizer(tracker)
+        self.fingers.use_model(tracker.model)
 
     def _wait_for(self, t: float) -> None:
         """Pace a non-realtime source: sleep until frame time ``t`` is due."""
@@ -385,6 +456,7 @@ class Instrument:
             self.notes.append(LoggedNote(self.note_count, note.index, note.velocity,
                                          note.velocity, time.time()))
             self._strikes.append((note.index, note.velocity))
+            self.flashes[note.index] = time.monotonic()
         for fn in list(self.listeners):
             try:
                 fn(note)

@@ -51,6 +51,12 @@ class FlexEvent:
     def end(self) -> float:
         return self.t + self.duration + self.hold + self.release
 
+    @property
+    def peak_speed_t(self) -> float:
+        """When the flexion is fastest: half way through the curl (a minimum-jerk curve's
+        speed peaks at its midpoint)."""
+        return self.t + self.duration / 2
+
     def envelope(self, t: np.ndarray) -> np.ndarray:
         """0 (open) .. 1 (bent by ``amount``) at times ``t``."""
         up = _min_jerk((t - self.t) / self.duration)

@@ -24,6 +24,7 @@ from .browser_audio import feed_html, sound_button_html
 from .config import NOTE_NAMES, AppConfig
 from .instrument import Instrument
 from .messages import one_line
+from .meters import meters_html
 from .process import rss_mb
 
 log = logging.getLogger("app")
@@ -50,6 +51,25 @@ def md_escape(text: str) -> str:
     return "".join("\\" + c if c in "\\`*_[]<>|~" else c for c in str(text))
 
 
+def fit_text(fit) -> str:
+    """The tracker's fit for the status line: " · fit ok", or both terms when it is off."""
+    if fit is None or not np.isfinite(fit.data_to_model_mm):
+        return ""
+    if fit.ok:
+        return " · fit ok"
+    return (f" · fit off: data to model {fit.data_to_model_mm:.1f} mm, "
+            f"model to data {100 * fit.model_to_data:.0f} %")
+
+
+def shape_text(snap) -> str:
+    """The hand's estimated length (wrist to middle fingertip) for the status line."""
+    if not snap.hand_length_mm:
+        return "hand length: -"
+    how = {"model": "the model's; not estimated yet", "estimating": "estimating",
+           "settled": "estimated"}[snap.shape_state]
+    return f"hand length **{snap.hand_length_mm:.0f} mm** ({how})"
+
+
 class InstrumentUI:
     """Builds the page on ``server`` and keeps it up to date from ``instrument``.
 
@@ -70,6 +90,7 @@ class InstrumentUI:
         self._last_frames = -1
         self._last_notes = -1
         self._last_messages = -1
+        self._last_meters = ""
         self._last_status = 0.0
         self._started = time.monotonic()
         self._stop = False
@@ -123,6 +144,7 @@ class InstrumentUI:
                        "(thumb C, index D, middle E, ring G, pinky A).")
         g.add_html(sound_button_html(wav_paths))
         self.feed = g.add_html(feed_html([], inst.sound_on, inst.volume, self.config.ui.log_lines))
+        self.meters = g.add_html(self._meters_html())
         self.status = g.add_markdown("starting ...")
         self.messages = g.add_markdown("")
         tabs = g.add_tab_group()
@@ -134,6 +156,12 @@ class InstrumentUI:
             self.sensitivity = g.add_slider("Sensitivity", lo, hi, 0.05, inst.sensitivity,
                                             hint="Higher: smaller, slower flexions play")
             self.threshold = g.add_markdown(self._threshold_text())
+            self.calibrate = g.add_button(
+                "Calibrate fingers", hint="Open the hand, then flex each finger once: sets each "
+                "finger's range and threshold for this session")
+            self.cancel = g.add_button("Cancel calibration", visible=False)
+            self.recalibrate = g.add_button(
+                "Recalibrate", hint="Estimate the hand's size anew (another player's hand)")
         with tabs.add_tab("Source"):
             self.source = g.add_dropdown("Source", list(self.sources), initial_value=initial)
             self.source_note = g.add_markdown(
@@ -161,6 +189,20 @@ class InstrumentUI:
             self.threshold.content = self._threshold_text()
             log.info("sensitivity %.2f (threshold %.0f mm)", inst.sensitivity, inst.threshold_mm)
 
+        @self.calibrate.on_click
+        def _(_event) -> None:
+            log.info("calibrating the fingers")
+            inst.request("calibrate")
+
+        @self.cancel.on_click
+        def _(_event) -> None:
+            inst.request("cancel")
+
+        @self.recalibrate.on_click
+        def _(_event) -> None:
+            log.info("recalibrating the hand's size")
+            inst.request("recalibrate")
+
         @self.source.on_update
         def _(_event) -> None:
             spec = self.sources[self.source.value]
@@ -172,8 +214,18 @@ class InstrumentUI:
             self.water_mesh.visible = self.show_water.value
 
     def _threshold_text(self) -> str:
-        return (f"A note plays when a fingertip moves **{self.instrument.threshold_mm:.0f} mm** "
-                f"toward the palm within {self.config.gestures.window_s * 1000:.0f} ms.")
+        mm = self.instrument.threshold_mm
+        each = ", ".join(f"{NOTE_NAMES[i]} {mm[i]:.0f}" for i in range(len(mm)))
+        return (f"A note plays when a fingertip moves toward the palm within "
+                f"{self.config.gestures.window_s * 1000:.0f} ms by (mm): **{each}**.")
+
+    def _meters_html(self) -> str:
+        fingers, inst = self.instrument.fingers, self.instrument
+        levels = inst.snapshot().levels
+        flashing = time.monotonic() - inst.flashes < self.config.calibration.flash_s
+        cal = fingers.calibrator
+        return meters_html(levels, fingers.threshold_levels, flashing, fingers.ranges.calibrated,
+                           cal.step if cal is not None else "", fingers.prompt())
 
     def _push_feed(self) -> None:
         inst = self.instrument
@@ -203,6 +255,16 @@ class InstrumentUI:
         if inst.messages.seq != self._last_messages:
             self._last_messages = inst.messages.seq
             self.messages.content = self._messages_text()
+        meters = self._meters_html()
+        if meters != self._last_meters:
+            self._last_meters = meters
+            self.meters.content = meters
+            calibrating = inst.fingers.calibrating
+            if self.cancel.visible != calibrating:
+                self.cancel.visible, self.calibrate.visible = calibrating, not calibrating
+            text = self._threshold_text()
+            if text != self.threshold.content:
+                self.threshold.content = text
         now = time.monotonic()
         if now - self._last_status > 0.5 or not inst.running:
             self._last_status = now
@@ -232,10 +294,16 @@ class InstrumentUI:
         hand = "hand tracked" if snap.hand_found else "no hand"
         status = snap.status if inst.running else "stopped: the playing thread is not running"
         clients = len(self.server.get_clients())
-        lines = [f"**{snap.fps:.1f} fps** · {hand} · {md_escape(status)}",
+        lines = [f"**{snap.fps:.1f} fps** · {hand}{fit_text(snap.fit)} · {md_escape(status)}",
+                 shape_text(snap),
                  f"tracker ms: {stages or '-'} · total {t.get('total', 0):.0f}",
                  f"source: {md_escape(snap.source)} · {clients} tab{'s' if clients != 1 else ''} open"
                  + (f" · {snap.dropped} frames dropped by the source" if snap.dropped else "")]
+        outs = inst.outputs
+        if outs.names:
+            lat = outs.latency_ms()
+            lines.append("out: " + " · ".join(md_escape(n) for n in outs.names)
+                         + (f" · frame to note {lat['median']:.0f} ms (sd {lat['sd']:.0f})" if lat else ""))
         if inst.recorder is not None:
             lines.append(md_escape(inst.recorder.status().text()))
         return "  \n".join(lines)
@@ -249,9 +317,12 @@ class InstrumentUI:
     def stats_line(self) -> str:
         """One line of figures for ``--stats`` (parsed by :mod:`app.soak`)."""
         inst, snap = self.instrument, self.instrument.snapshot()
+        lat = inst.outputs.latency_ms()
+        latency = "" if lat is None else (f", frame to note median {lat['median']:.1f} ms sd {lat['sd']:.1f} "
+                                          f"p90 {lat['p90']:.1f} over {lat['notes']} notes")
         return (f"stats: up {time.monotonic() - self._started:.1f} s, {snap.fps:.1f} fps, "
                 f"{inst.frames_played} frames, {inst.note_count} notes, {inst.errors} errors, "
-                f"{len(self.server.get_clients())} tabs, rss {rss_mb():.1f} MB")
+                f"{len(self.server.get_clients())} tabs, rss {rss_mb():.1f} MB{latency}")
 
     def run(self, stats_every: float | None = None) -> None:
         """Refresh at ``update_hz`` until :meth:`close` (or Ctrl-C); log :meth:`stats_line`

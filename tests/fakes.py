@@ -26,8 +26,9 @@ def write_recording(path, n=5, K=K):
 class FakeTracker:
     """Hand states from the synthetic source's own performance (no depth processing)."""
 
-    def __init__(self, K, hand, perf=None):
-        self.K, self.model, self.perf, self.frames = K, HandModel(), perf, 0
+    def __init__(self, K, hand, perf=None, shape=None):
+        self.K, self.model, self.perf, self.frames = K, HandModel(shape) if shape else HandModel(), perf, 0
+        self.shape_given = shape
 
     def update(self, depth, t=None):
         self.frames += 1

@@ -272,7 +272,7 @@ def test_a_recording_that_ends_stops_cleanly(tmp_path):
         opened.append(spec)
         return RecordingSource(spec, loop=False)
 
-    def factory(K, hand):
+    def factory(K, hand, shape=None):
         trackers.append(FakeTracker(K, hand))
         return trackers[-1]
 
@@ -294,7 +294,7 @@ def test_a_looping_recording_keeps_playing(tmp_path):
     rec = write_recording(tmp_path / "r", n=3)
     trackers = []
     inst = Instrument(AppConfig(), lambda spec: None,
-                      tracker_factory=lambda K, hand: trackers.append(FakeTracker(K, hand)) or trackers[-1])
+                      tracker_factory=lambda K, hand, shape=None: trackers.append(FakeTracker(K, hand)) or trackers[-1])
     inst.start(RecordingSource(rec, loop=True))
     assert wait_for(lambda: inst.snapshot().frames >= 8)
     assert inst.snapshot().status == "playing"
@@ -308,7 +308,7 @@ def test_notes_reach_sound_water_feed_and_listeners():
     played = []
     sound = SimpleNamespace(play=lambda i, v: played.append(i), close=lambda: None, muted=False, volume=1.0)
     inst = Instrument(AppConfig(), lambda spec: None, local_sound=sound,
-                      tracker_factory=lambda K, hand: FakeTracker(K, hand, perf))
+                      tracker_factory=lambda K, hand, shape=None: FakeTracker(K, hand, perf))
     heard = []
     inst.listeners.append(heard.append)
     src = SyntheticSource(noise=False)
@@ -332,7 +332,7 @@ def test_an_unavailable_source_keeps_the_current_one(tmp_path):
     def opener(spec):
         raise SourceError("no OAK-D camera found (no device attached)")
 
-    inst = Instrument(AppConfig(), opener, tracker_factory=lambda K, hand: FakeTracker(K, hand))
+    inst = Instrument(AppConfig(), opener, tracker_factory=lambda K, hand, shape=None: FakeTracker(K, hand))
     inst.start(RecordingSource(rec, loop=True))
     assert wait_for(lambda: inst.snapshot().frames > 2)
     inst.request_source("camera")
@@ -352,7 +352,7 @@ def test_page_builds_and_updates_without_a_browser():
 
     perf = melody()
     inst = Instrument(AppConfig(), lambda spec: None,
-                      tracker_factory=lambda K, hand: FakeTracker(K, hand, perf))
+                      tracker_factory=lambda K, hand, shape=None: FakeTracker(K, hand, perf))
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     try:
         assert server.get_host() == "127.0.0.1"

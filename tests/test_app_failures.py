@@ -20,7 +20,7 @@ def fake_factory(built=None, fail=None):
     """A tracker factory; ``fail(n)`` (n = 1, 2, ...) returns an exception to raise, or None."""
     built = [] if built is None else built
 
-    def factory(K, hand):
+    def factory(K, hand, shape=None):
         if fail is not None and (e := fail(len(built) + 1)) is not None:
             built.append(None)
             raise e
@@ -158,7 +158,7 @@ def test_a_failing_tracker_is_shown_then_rebuilt(tmp_path, make):
         def update(self, depth, t=None):
             raise FloatingPointError("overflow in the CCD")
 
-    def factory(K, hand):
+    def factory(K, hand, shape=None):
         built.append(Broken(K, hand) if not built else FakeTracker(K, hand))
         return built[-1]
 
@@ -261,7 +261,7 @@ def test_a_source_wider_than_the_tracker_builds_it_once(tmp_path, make):
     rec = write_recording(tmp_path / "big", n=4, K=big)
     built = []
 
-    def factory(K, hand):
+    def factory(K, hand, shape=None):
         built.append(default_tracker_factory(K, hand))
         return built[-1]
 
