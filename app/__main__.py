@@ -20,6 +20,8 @@ sources:
   (default)     an OAK-D camera if one is attached, else the bundled demo recording
                 (assets/demo), else the synthetic hand
   camera        an OAK-D through depthai; fails with a message when none is attached
+  realsense     an Intel RealSense (D400 series, SR300/SR305) through pyrealsense2; when none
+                is attached, one line says so and the demo recording plays
   synthetic     a virtual hand playing a melody, tracked like a real one
   demo          the bundled demo recording
   PATH          a recording folder (meta.json + depth/, see docs/conventions.md)
@@ -29,6 +31,7 @@ examples:
   python -m app --source synthetic --port 8090
   python -m app --source out/grasp --no-loop
   python -m app --source camera --record out/my-take
+  python -m app --midi --osc 127.0.0.1:9000      # notes and flexions to other programs
   python -m app --host 0.0.0.0                   # reachable from other machines
   python -m app soak --minutes 20 --tabs 10      # the load test (python -m app soak --help)
 """
@@ -56,6 +59,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="play a recording again when it ends (default: --loop)")
     p.add_argument("--hand", choices=("right", "left"), default=None,
                    help="the hand that plays (default: a recording's own, else right)")
+    p.add_argument("--midi", nargs="?", const="virtual", default=None, metavar="PORT",
+                   help="send the notes and flexions as MIDI: to a new virtual output port "
+                        "'Water Oscillator', or to the existing output PORT")
+    p.add_argument("--midi-channel", type=int, default=1, metavar="1-16",
+                   help="the MIDI channel (default 1)")
+    p.add_argument("--osc", metavar="HOST:PORT",
+                   help="send the notes, flexions and hand as OSC over UDP (/wo/note, /wo/flex, "
+                        "/wo/hand; see the README)")
     p.add_argument("--no-local-sound", action="store_true",
                    help="never play on this machine's sound device (the browser still plays)")
     p.add_argument("--stats", type=float, metavar="SECONDS", default=None,
@@ -66,7 +77,39 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error(f"--port must be 1..65535, got {args.port}")
     if args.stats is not None and not args.stats > 0:
         p.error(f"--stats must be a positive number of seconds, got {args.stats}")
+    if not 1 <= args.midi_channel <= 16:
+        p.error(f"--midi-channel must be 1..16, got {args.midi_channel}")
+    if args.osc is not None:
+        from .osc import parse_target
+
+        try:
+            args.osc = parse_target(args.osc)
+        except ValueError as e:
+            p.error(str(e))
     return args
+
+
+def open_outputs(args: argparse.Namespace, config, log: logging.Logger):
+    """The outputs asked for (:class:`app.outputs.Outputs`). A MIDI output that cannot be opened
+    is one warning line, and the app goes on; an OSC host that does not resolve raises ValueError."""
+    from .outputs import Outputs
+
+    outs = []
+    if args.osc is not None:
+        from .osc import OscOut
+
+        outs.append(OscOut(*args.osc, timeout=config.ui.resolve_timeout_s))
+        log.info("OSC out to %s:%d (/wo/note, /wo/flex, /wo/hand)", *args.osc)
+    if args.midi is not None:
+        from .midi import MidiUnavailable, open_midi
+
+        try:
+            outs.append(open_midi(args.midi, args.midi_channel, config.midi))
+            log.info("%s out: notes %s, flexions as CC %d to %d", outs[-1].name,
+                     "C5 D5 E5 G5 A5", config.midi.cc_first, config.midi.cc_first + 4)
+        except MidiUnavailable as e:
+            log.warning("%s; playing on without MIDI", e)
+    return Outputs(outs)
 
 
 class _Format(logging.Formatter):
@@ -133,17 +176,21 @@ def _run(args: argparse.Namespace, signals: _Signals) -> int:
     from .sources import SourceError, open_source
 
     config = AppConfig()
+    outputs = None
     try:
         if args.record:
             check_record_folder(args.record)
         # the address first: a bad host fails at once, before any camera search
         address = check_serve(args.host, args.port, config.ui.port_tries, config.ui.resolve_timeout_s)
+        outputs = open_outputs(args, config, log)
         source = open_source(args.source, loop=args.loop, hand=args.hand, config=config.sources)
     except ServeError as e:
         print(f"{PROG}: error: cannot serve the page: {e}", file=sys.stderr)
         return 2
     except (SourceError, ValueError) as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
+        if outputs is not None:
+            outputs.close()
         return 2
 
     from .instrument import Instrument
@@ -156,16 +203,19 @@ def _run(args: argparse.Namespace, signals: _Signals) -> int:
     except (OSError, ValueError) as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         source.close()
+        outputs.close()
         return 2
 
-    choices = {"camera": "camera", "demo recording": "demo", "synthetic hand": "synthetic"}
-    initial = {"camera": "camera", "synthetic": "synthetic hand"}.get(source.kind, "demo recording")
+    choices = {"camera": "camera", "RealSense camera": "realsense", "demo recording": "demo",
+               "synthetic hand": "synthetic"}
+    initial = {"camera": "camera", "realsense": "RealSense camera",
+               "synthetic": "synthetic hand"}.get(source.kind, "demo recording")
     if source.kind == "recording" and args.source not in (None, "demo"):
         initial = f"recording {args.source}"
         choices[initial] = args.source
     instrument = Instrument(config, lambda spec: open_source(spec, loop=args.loop, hand=args.hand,
                                                              config=config.sources),
-                            local_sound=local, record=args.record)
+                            local_sound=local, record=args.record, outputs=outputs)
     try:
         import viser
 
@@ -173,6 +223,7 @@ def _run(args: argparse.Namespace, signals: _Signals) -> int:
     except Exception as e:  # noqa: BLE001 - any bind failure is one line
         print(f"{PROG}: error: cannot serve the page on {args.host}:{address.port} ({e})", file=sys.stderr)
         source.close()
+        outputs.close()
         return 2
     ui = None
     try:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import logging
+import os
 from typing import Any
 
 import numpy as np
@@ -98,6 +99,9 @@ def open_midi(name: str = VIRTUAL, channel: int = 1, config: MidiConfig = MidiCo
         raise
     except Exception as e:  # noqa: BLE001 - rtmidi's SystemError, ImportError of a backend, ...
         text = " ".join(str(e).split())[:200] or type(e).__name__
+        if "ALSA" in text and not os.path.exists("/dev/snd/seq"):
+            raise MidiUnavailable("no MIDI output: this machine has no ALSA sequencer (no /dev/snd/seq; "
+                                  f"it needs the snd-seq kernel module) (rtmidi: {text})") from None
         raise MidiUnavailable(f"no MIDI output ({text})") from None
     return MidiOut(port, channel, config, f"MIDI {where}, channel {channel}")
 
