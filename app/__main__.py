@@ -17,8 +17,8 @@ os.environ.setdefault("DEPTHAI_LEVEL", "error")
 PROG = "python -m app"
 EPILOG = """\
 sources:
-  (default)     an OAK-D camera if one is attached, else the bundled demo recording
-                (assets/demo), else the synthetic hand
+  (default)     an OAK-D camera if one is attached, else a RealSense, else the bundled demo
+                recording (assets/demo), else the synthetic hand
   camera        an OAK-D through depthai; fails with a message when none is attached
   realsense     an Intel RealSense (D400 series, SR300/SR305) through pyrealsense2; when none
                 is attached, one line says so and the demo recording plays
@@ -48,8 +48,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = _Parser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG,
                 description="Play the virtual water-oscillator in the browser by flexing single "
                             "fingers in front of a depth camera.")
-    p.add_argument("--source", metavar="camera|synthetic|demo|PATH", default=None,
-                   help="where the depth frames come from (default: camera, else demo, else synthetic)")
+    p.add_argument("--source", metavar="camera|realsense|synthetic|demo|PATH", default=None,
+                   help="where the depth frames come from (default: an OAK-D, else a RealSense, "
+                        "else demo, else synthetic)")
     p.add_argument("--host", default="127.0.0.1",
                    help="address to serve the page on (default 127.0.0.1, this machine only)")
     p.add_argument("--port", type=int, default=8080, help="port of the page (default 8080)")
@@ -183,7 +184,8 @@ def _run(args: argparse.Namespace, signals: _Signals) -> int:
         # the address first: a bad host fails at once, before any camera search
         address = check_serve(args.host, args.port, config.ui.port_tries, config.ui.resolve_timeout_s)
         outputs = open_outputs(args, config, log)
-        source = open_source(args.source, loop=args.loop, hand=args.hand, config=config.sources)
+        source = open_source(args.source, loop=args.loop, hand=args.hand, config=config.sources,
+                             fall_back=True)
     except ServeError as e:
         print(f"{PROG}: error: cannot serve the page: {e}", file=sys.stderr)
         return 2

@@ -45,14 +45,19 @@ class AppProcess:
     args : the app's command-line arguments.
     log_path : file receiving everything the app prints.
     env : extra environment variables.
+    prelude : Python code run in the app's process before it starts (tests patch a device
+        search with it).
     """
 
-    def __init__(self, args: list[str], log_path: str | os.PathLike, env: dict | None = None):
+    def __init__(self, args: list[str], log_path: str | os.PathLike, env: dict | None = None,
+                 prelude: str = ""):
         self.log_path = Path(log_path)
         full_env = {**os.environ, "PYOPENGL_PLATFORM": os.environ.get("PYOPENGL_PLATFORM", "egl"),
                     "PYTHONUNBUFFERED": "1", **(env or {})}
+        cmd = [sys.executable, "-m", "app"] if not prelude else \
+            [sys.executable, "-c", f"{prelude}\nimport sys\nfrom app.__main__ import main\nsys.exit(main(sys.argv[1:]))"]
         with open(self.log_path, "w") as log:
-            self.proc = subprocess.Popen([sys.executable, "-m", "app", *map(str, args)], cwd=ROOT,
+            self.proc = subprocess.Popen([*cmd, *map(str, args)], cwd=ROOT,
                                          env=full_env, stdout=log, stderr=subprocess.STDOUT)
 
     @property

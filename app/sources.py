@@ -6,12 +6,15 @@ frame also carries what the source delivered as it was (:class:`RawFrame`: its o
 and depth unit), which is what ``--record`` writes.
 
 - :class:`app.camera.CameraSource`: a Luxonis OAK-D through depthai (v3 API), in its own module.
+- :class:`app.realsense.RealSenseSource`: an Intel RealSense (D400, SR300/SR305) through
+  pyrealsense2, in its own module.
 - :class:`RecordingSource`: a recording folder (docs/conventions.md), looping or stopping at its end.
 - :class:`SyntheticSource`: a virtual hand playing a melody (:func:`app.performance.melody`),
   rendered with Kinect-class noise, so the demo works on any machine.
 
-:func:`open_source` picks one from the command line's ``--source`` (camera if attached, else the
-bundled demo recording, else the synthetic hand). Errors are :class:`SourceError`, one line.
+:func:`open_source` picks one from the command line's ``--source`` (an OAK-D if attached, else a
+RealSense, else the bundled demo recording, else the synthetic hand). Errors are
+:class:`SourceError`, one line.
 """
 
 from __future__ import annotations
@@ -231,21 +234,38 @@ class SyntheticSource(Source):
 
 # --------------------------------------------------------------------------- choosing one
 
-def open_source(spec: str | None, loop: bool = True, hand: str | None = None,
-                config: SourceConfig = SourceConfig()) -> Source:
-    """The source named by ``--source``: ``camera``, ``synthetic``, ``demo`` or a recording path.
+#: sources that, named on the command line but not attached, fall back to the demo (one line)
+FALLS_BACK = ("realsense",)
 
-    ``None`` (the default) is the camera if one is attached, else the bundled demo recording
-    (``assets/demo``), else the synthetic hand; each fallback is logged.
+
+def open_source(spec: str | None, loop: bool = True, hand: str | None = None,
+                config: SourceConfig = SourceConfig(), fall_back: bool = False) -> Source:
+    """The source named by ``--source``: ``camera``, ``realsense``, ``synthetic``, ``demo`` or a
+    recording path.
+
+    ``None`` (the default) is an OAK-D camera if one is attached, else a RealSense, else the
+    bundled demo recording (``assets/demo``), else the synthetic hand; each fallback is logged.
+    With ``fall_back`` (the command line's), a ``realsense`` that is not there is one warning
+    line, then the demo recording plays.
     """
     if spec is not None:
-        source = _open(spec, loop, hand, config)
+        try:
+            source = _open(spec, loop, hand, config)
+        except SourceError as e:
+            if not (fall_back and spec in FALLS_BACK):
+                raise
+            log.warning("%s; playing the demo recording", e)
+            return open_source("demo", loop, hand, config, fall_back=False) if DEMO_RECORDING.exists() \
+                else open_source("synthetic", loop, hand, config)
         source.spec = spec
         return source
-    try:
-        return open_source("camera", loop, hand, config)
-    except SourceError as e:
-        log.info("%s; playing the demo recording", e)
+    why = []
+    for camera in ("camera", "realsense"):
+        try:
+            return open_source(camera, loop, hand, config)
+        except SourceError as e:
+            why.append(str(e))
+    log.info("%s; playing the demo recording", "; ".join(why))
     try:
         return open_source("demo", loop, hand, config)
     except SourceError as e:
@@ -258,6 +278,10 @@ def _open(spec: str, loop: bool, hand: str | None, config: SourceConfig) -> Sour
         from .camera import CameraSource
 
         return CameraSource.open(config, hand or "right")
+    if spec == "realsense":
+        from .realsense import RealSenseSource
+
+        return RealSenseSource.open(config, hand or "right")
     if spec == "synthetic":
         return SyntheticSource(hand=hand or "right", config=config)
     if spec == "demo":

@@ -140,3 +140,114 @@ def frame_sources(rec, n_source: int) -> list[int]:
         d = rec.depth_raw(k)
         out.append(int(round((int(d[0, 0]) - 4000) / 37)) % n_source)
     return out
+
+
+# --------------------------------------------------------------------------- pyrealsense2
+
+class FakeRSFrame:
+    """A pyrealsense2 depth frame: its buffer (reused by the camera), number and time (ms)."""
+
+    def __init__(self, data: np.ndarray, number: int, t_ms: float):
+        self.data, self.number, self.t_ms = data, number, t_ms
+
+    def __bool__(self):
+        return True
+
+    def get_data(self):
+        return self.data
+
+    def get_frame_number(self):
+        return self.number
+
+    def get_timestamp(self):
+        return self.t_ms
+
+
+class FakeRSFrameset:
+    """A pyrealsense2 frameset; an empty one is falsy (what ``poll_for_frames`` gives)."""
+
+    def __init__(self, depth: FakeRSFrame | None = None):
+        self.depth = depth
+
+    def __bool__(self):
+        return self.depth is not None
+
+    def get_depth_frame(self):
+        return self.depth
+
+
+class FakeRealSense:
+    """Stands in for the pyrealsense2 module: one camera (or none) and its pipeline.
+
+    ``offered``: the depth stream sizes the camera gives; ``unit_m``: its depth scale;
+    ``fx``: its focal length at ``offered[0]``; framesets are queued with :meth:`queue`;
+    ``fail`` is raised by ``wait_for_frames`` once they are used up (default: the timeout).
+    """
+
+    camera_info = SimpleNamespace(name="name", serial_number="serial", product_line="product_line")
+    stream = SimpleNamespace(depth="depth")
+    format = SimpleNamespace(z16="z16")
+
+    def __init__(self, name="Intel RealSense SR305", serial="0123", line="SR300", offered=((640, 480),),
+                 unit_m=0.000125, fx=476.0, attached=True):
+        self.info = {"name": name, "serial": serial, "product_line": line}
+        self.offered, self.unit_m, self.fx, self.attached = list(offered), unit_m, fx, attached
+        self.framesets: list[FakeRSFrameset] = []
+        self.started, self.stopped, self.requests = None, False, []
+        self.fail: Exception | None = None
+        fake = self
+
+        class Device:
+            def supports(self, key):
+                return True
+
+            def get_info(self, key):
+                return fake.info[key]
+
+        class Config:
+            def __init__(self):
+                self.serial, self.size = None, None
+
+            def enable_device(self, serial):
+                self.serial = serial
+
+            def enable_stream(self, stream, *args):
+                self.size = tuple(args[:2]) if len(args) >= 3 else None     # (w, h, format, fps)
+                fake.requests.append(args)
+
+        self._Device, self.config = Device, Config
+        self.context = lambda: SimpleNamespace(query_devices=lambda: [Device()] if fake.attached else [])
+        self.pipeline = lambda: fake
+
+    def start(self, cfg):
+        size = cfg.size or self.offered[0]
+        if size not in self.offered:
+            raise RuntimeError("Couldn't resolve requests")
+        self.started = (cfg.serial, size)
+        w, h = size
+        k = w / self.offered[0][0]
+        intr = SimpleNamespace(fx=self.fx * k, fy=self.fx * k, ppx=(w - 1) / 2 + 3.5, ppy=(h - 1) / 2 - 2.0,
+                               width=w, height=h)
+        sensor = SimpleNamespace(get_depth_scale=lambda: self.unit_m)
+        return SimpleNamespace(
+            get_device=lambda: SimpleNamespace(first_depth_sensor=lambda: sensor),
+            get_stream=lambda s: SimpleNamespace(as_video_stream_profile=lambda: SimpleNamespace(
+                get_intrinsics=lambda: intr)))
+
+    def queue(self, numbers, fps=30.0):
+        """Queue depth frames with these frame numbers, each distinct (value 4000 + number)."""
+        w, h = self.started[1] if self.started else self.offered[0]
+        for n in numbers:
+            self.framesets.append(FakeRSFrameset(FakeRSFrame(np.full((h, w), 4000 + n, np.uint16), n,
+                                                             1000.0 * (50.0 + n / fps))))
+
+    def wait_for_frames(self, timeout_ms=5000):
+        if self.framesets:
+            return self.framesets.pop(0)
+        raise self.fail or RuntimeError(f"Frame didn't arrive within {timeout_ms}")
+
+    def poll_for_frames(self):
+        return self.framesets.pop(0) if self.framesets else FakeRSFrameset()
+
+    def stop(self):
+        self.stopped = True

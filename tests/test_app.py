@@ -140,11 +140,13 @@ def test_local_sound_mixes_notes_in_the_callback(monkeypatch):
 # --------------------------------------------------------------------------- sources
 
 def no_camera(monkeypatch):
-    """depthai's device search reports nothing attached, as on a machine without an OAK-D (the
-    tests below then mean the same with one attached)."""
+    """depthai's and pyrealsense2's device searches report nothing attached, as on a machine
+    without a camera (the tests below then mean the same with one attached)."""
     import depthai as dai
+    import pyrealsense2 as rs
 
     monkeypatch.setattr(dai.Device, "getAllAvailableDevices", staticmethod(lambda: []))
+    monkeypatch.setattr(rs, "context", lambda: SimpleNamespace(query_devices=lambda: []))
 
 
 def test_the_camera_search_is_bounded(monkeypatch):
