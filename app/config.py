@@ -35,9 +35,12 @@ class GestureConfig:
     #: (a one-frame spike of the tracker fires nothing)
     confirm_fraction: float = 0.4
     #: what fires a note: "distance" (the flexion rose by the threshold), "speed" (it rose by
-    #: strike_fraction of it and closes at strike_speed_mps or faster) or "peak" (it rose by
-    #: strike_fraction of it and its closing speed just peaked); compared by the benchmark
-    fire_on: str = "distance"
+    #: strike_fraction of it and closes at strike_speed_mps or faster, both divided by the
+    #: sensitivity; or it rose by the whole threshold) or "peak" (it rose by strike_fraction of
+    #: it and its closing speed just peaked). The gesture benchmark compares them: "speed"
+    #: plays about 12 ms earlier than "distance", at its peak speed, with the same precision
+    #: and recall (README, Gestures)
+    fire_on: str = "speed"
     strike_fraction: float = 0.5
     strike_speed_mps: float = 0.5
     #: another fingertip moving (in 3D, hand frame, over the window) more than this share of

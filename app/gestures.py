@@ -366,7 +366,8 @@ class GestureRecognizer:
 
         ``distance``: it rose by the threshold (and the frame before was already
         ``confirm_fraction`` of the way). ``speed``: it rose by ``strike_fraction`` of the
-        threshold and closes at ``strike_speed_mps`` or faster now. ``peak``: it rose by
+        threshold and closes at ``strike_speed_mps`` (divided by the sensitivity, as the
+        threshold is) or faster now. ``peak``: it rose by
         ``strike_fraction`` of the threshold and its closing speed has just passed its peak
         (it slows down: the moment of the strike). The later two also fire on the distance.
         """
@@ -378,7 +379,7 @@ class GestureRecognizer:
         if c.fire_on == "distance" or rise < c.strike_fraction * thr:
             return False
         if c.fire_on == "speed":
-            return now_speed >= c.strike_speed_mps
+            return now_speed >= c.strike_speed_mps / max(self.sensitivity, 1e-3)
         return last_speed >= c.min_speed_mps and now_speed < last_speed
 
     def _rearm(self, f: _Finger, s: float, t: float) -> bool:

@@ -172,3 +172,49 @@ def test_bench_cli_truth_only(tmp_path):
     report = json.loads(out.read_text())
     assert report["truth"]["precision"] == 1.0 and report["truth"]["recall"] == 1.0
     assert "| ground truth | all |" in res.stdout
+
+
+@pytest.mark.parametrize("rule", ["distance", "speed", "peak"])
+def test_every_firing_rule_plays_each_finger_once(rule):
+    events = [FlexEvent(0.5 + i, f, 0.85 if f == "thumb" else 0.5, 0.2) for i, f in enumerate(FINGERS)]
+    notes = play(Performance(events, duration=6.0), config=GestureConfig(fire_on=rule))
+    assert [n.finger for n in notes] == list(FINGERS)
+    assert all(-0.05 < n.t - e.peak_speed_t < 0.07 for n, e in zip(notes, events))
+
+
+def test_the_speed_rule_plays_a_fast_flexion_sooner_and_a_slow_one_not_at_all():
+    fast = Performance([FlexEvent(0.5, "index", 0.6, 0.25)], duration=1.5)
+    by_distance = play(fast, config=GestureConfig(fire_on="distance"))
+    by_speed = play(fast, config=GestureConfig(fire_on="speed"))
+    assert len(by_distance) == len(by_speed) == 1 and by_speed[0].t < by_distance[0].t
+    slow = Performance([FlexEvent(0.5, "index", 0.6, 1.2, fires=False)], duration=2.5)
+    assert play(slow, config=GestureConfig(fire_on="speed")) == []
+    with pytest.raises(ValueError, match="fire_on must be one of distance, speed, peak"):
+        GestureRecognizer(GestureConfig(fire_on="loudness"))
+
+
+def test_a_note_is_released_when_its_finger_rearms_or_the_hand_is_lost():
+    perf = Performance([FlexEvent(0.5, "ring", 0.5, 0.2, hold=0.2, release=0.3),
+                        FlexEvent(1.5, "index", 0.5, 0.2, hold=1.0)], duration=2.5)
+    rec = GestureRecognizer(GestureConfig(), MODEL)
+    fired, released = [], []
+    states = states_of(perf)
+    for i, st in enumerate(states[:60]):
+        fired += [(n.index, i) for n in rec.update(observe(i / FPS, st))]
+        released += [(k, i) for k in rec.released]
+    rec.update(None)                                   # the hand is lost while the index is bent
+    released += [(k, "lost") for k in rec.released]
+    assert [k for k, _ in fired] == [3, 1]
+    assert [k for k, _ in released] == [3, 1] and released[-1][1] == "lost"
+    assert fired[0][1] < released[0][1] < fired[1][1]
+
+
+def test_a_calibration_moves_each_fingers_open_level_and_threshold():
+    perf = Performance([FlexEvent(0.5, "middle", 0.13, 0.12)], duration=1.5)   # ~3 cm, quickly
+    assert play(perf, config=GestureConfig(fire_on="distance")) == []
+    rec = GestureRecognizer(GestureConfig(fire_on="distance"), MODEL)
+    rec.set_calibration(np.full(5, 0.005), np.full(5, 0.02))
+    notes = [n for i, st in enumerate(states_of(perf)) for n in rec.update(observe(i / FPS, st))]
+    assert [n.finger for n in notes] == ["middle"]
+    with pytest.raises(ValueError, match="five finite open levels and five positive thresholds"):
+        rec.set_calibration(np.zeros(5), np.zeros(5))
