@@ -23,7 +23,9 @@ class GestureConfig:
     window_s: float = 0.15
     min_window_frames: int = 3
     #: ... and the fingertip's fastest closing speed between two frames since the start of the
-    #: rise must be at least this (m/s): slow flexions play nothing
+    #: rise must be at least this (m/s): slow flexions play nothing. This speed, the strike
+    #: speed and the full-velocity speed scale with a finger's calibrated threshold (relative
+    #: to threshold_m): a hand that flexes less also flexes slower
     min_speed_mps: float = 0.25
     #: displacement (along the finger's flexion direction, hand frame) that fires a note, at
     #: sensitivity 1; the threshold is this divided by the sensitivity
@@ -90,7 +92,7 @@ class CalibrationConfig:
     #: step 2: a finger counts as flexed once it rose this far above its open level, more
     #: than any other finger, and came back half way; fingers not flexed within flex_timeout_s
     #: keep the range they had
-    min_range_m: float = 0.03
+    min_range_m: float = 0.02
     flex_timeout_s: float = 30.0
     #: the calibrated threshold is this share of a finger's range, kept within the bounds (m)
     threshold_fraction: float = 0.4

@@ -325,11 +325,13 @@ class GestureRecognizer:
             return []
         notes = []
         thr_all = self.threshold_m
+        # a calibrated hand that flexes less also flexes slower: speeds scale with its threshold
+        pace_all = self.base_threshold_m / c.threshold_m
         for i, f in enumerate(self.fingers):
-            thr = thr_all[i]
+            thr, pace = thr_all[i], pace_all[i]
             if not f.armed or t - f.fired_t < c.refractory_s:
                 continue
-            if not self._strikes(rise[i], prev_rise[i], now_speed[i], last_speed[i], thr):
+            if not self._strikes(rise[i], prev_rise[i], now_speed[i], last_speed[i], thr, pace):
                 continue
             if s[i] - rise[i] > c.start_open_m:
                 continue          # not from an extended finger: a bent one's tracking jitter
@@ -338,9 +340,9 @@ class GestureRecognizer:
             others = np.delete(moved, i)
             if others.max() > max(c.others_floor_m, c.others_ratio * rise[i]):
                 continue          # several fingertips moving together: a grasp or a bad frame
-            if speed[i] < c.min_speed_mps:
+            if speed[i] < c.min_speed_mps * pace:
                 continue          # a slow flexion (seen through a long, low-frame-rate window)
-            velocity = float(np.clip(speed[i] / c.velocity_full_mps, c.velocity_min, 1.0))
+            velocity = float(np.clip(speed[i] / (c.velocity_full_mps * pace), c.velocity_min, 1.0))
             notes.append(Note(FINGERS[i], i, t, velocity, float(rise[i])))
             f.armed, f.fired_t = False, t
             f.base, f.peak = float(s[i] - rise[i]), float(s[i])
@@ -361,13 +363,14 @@ class GestureRecognizer:
         return bool(np.nanmin(d, initial=np.inf) < self.config.min_tip_separation_m)
 
     def _strikes(self, rise: float, prev_rise: float, now_speed: float, last_speed: float,
-                 thr: float) -> bool:
+                 thr: float, pace: float = 1.0) -> bool:
         """Whether a finger's flexion fires now, by the rule ``config.fire_on``.
 
         ``distance``: it rose by the threshold (and the frame before was already
         ``confirm_fraction`` of the way). ``speed``: it rose by ``strike_fraction`` of the
         threshold and closes at ``strike_speed_mps`` (divided by the sensitivity, as the
-        threshold is) or faster now. ``peak``: it rose by
+        threshold is, and scaled by ``pace``, the calibrated threshold's share of the default)
+        or faster now. ``peak``: it rose by
         ``strike_fraction`` of the threshold and its closing speed has just passed its peak
         (it slows down: the moment of the strike). The later two also fire on the distance.
         """
@@ -379,8 +382,8 @@ class GestureRecognizer:
         if c.fire_on == "distance" or rise < c.strike_fraction * thr:
             return False
         if c.fire_on == "speed":
-            return now_speed >= c.strike_speed_mps / max(self.sensitivity, 1e-3)
-        return last_speed >= c.min_speed_mps and now_speed < last_speed
+            return now_speed >= c.strike_speed_mps * pace / max(self.sensitivity, 1e-3)
+        return last_speed >= c.min_speed_mps * pace and now_speed < last_speed
 
     def _rearm(self, f: _Finger, s: float, t: float) -> bool:
         """Re-arm a finger that played once it has come back (or after a timeout); True when
