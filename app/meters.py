@@ -60,5 +60,5 @@ def meters_html(levels: np.ndarray | None, thresholds: np.ndarray, flashing: np.
              f'style="margin:0.2em 0 0.3em 0;{"font-weight:600;color:#1c7ed6" if step else "opacity:0.75"}">'
              f'{html.escape(prompt)}</div>') if (step or prompt) else \
         '<div id="wo-calibration" data-step="" style="display:none"></div>'
-    return (f'<div id="wo-meters" style="font-family:sans-serif;font-size:0.8em">{head}{calib}'
+    return (f'<div id="wo-meters" style="font-family:sans-serif;font-size:0.8em;padding-right:0.9em">{head}{calib}'
             + "".join(rows) + "</div>")

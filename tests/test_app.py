@@ -367,7 +367,17 @@ def test_page_builds_and_updates_without_a_browser():
             ui.update(0.05)
         assert ui.hand_mesh.visible and ui.hand_mesh.vertices.shape[1] == 3
         assert 'class="wo-note"' in ui.feed.content
-        assert "fps" in ui.status.content
+        assert "fps" in ui.status.content and "hand length **190 mm** (the model's" in ui.status.content
+        assert ui.meters.content.count('class="wo-meter"') == 5 and 'data-threshold="0.400"' in ui.meters.content
+        assert ui.calibrate.visible and not ui.cancel.visible and ui.recalibrate.label == "Recalibrate"
+        inst.request("calibrate")
+        assert wait_for(lambda: inst.fingers.calibrating)
+        ui.update(0.05)
+        assert 'data-step="open"' in ui.meters.content and ui.cancel.visible and not ui.calibrate.visible
+        inst.request("cancel")
+        assert wait_for(lambda: not inst.fingers.calibrating)
+        ui.update(0.05)
+        assert "calibration cancelled" in ui.meters.content and ui.calibrate.visible
     finally:
         inst.stop()
         server.stop()

@@ -8,6 +8,7 @@ fails. Set ``APP_SCREENSHOT=path.png`` to keep the screenshot.
 """
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -85,6 +86,7 @@ def test_app_plays_in_the_browser(tmp_path):
                 "els => els.map(e => e.dataset.finger)")
             assert set(fingers) <= {"thumb", "index", "middle", "ring", "pinky"}
             other.close()
+            check_meters_status_and_calibration(page, log_path, proc)
             # change a control: sound off; the server acts (feed and log say so) ...
             page.get_by_label("Sound", exact=True).uncheck()
             wait_until(lambda: page.get_attribute("#wo-feed", "data-sound") == "0", 20,
@@ -106,6 +108,46 @@ def test_app_plays_in_the_browser(tmp_path):
     finally:
         app.stop(signal.SIGTERM, timeout=20)
     assert proc.returncode == 0, app.log()
+
+
+def meters(page) -> list[dict]:
+    return page.locator("#wo-meters .wo-meter").evaluate_all("els => els.map(e => ({...e.dataset}))")
+
+
+def check_meters_status_and_calibration(page, log_path: Path, proc) -> None:
+    """The five meters with their thresholds, a flash on a note; the tracker's fit and the hand
+    length in the status; Recalibrate reaching the tracker; the calibration flow to its end."""
+    m = meters(page)
+    assert [x["finger"] for x in m] == ["thumb", "index", "middle", "ring", "pinky"]
+    assert all(x["threshold"] == "0.400" and x["calibrated"] == "0" for x in m)   # 40 mm of 100
+    seen = set()
+
+    def flashed():
+        for x in meters(page):
+            if x["flash"] == "1":
+                seen.add(x["finger"])
+        return seen
+    wait_until(flashed, 90, "a meter's flash on a note", proc)
+    wait_until(lambda: any(x["level"] and float(x["level"]) > 0.4 for x in meters(page)), 60,
+               "a flexion past its threshold on a meter", proc)
+    status = page.inner_text("body")
+    assert re.search(r"fit ok|fit off: data to model [0-9.]+ mm, model to data [0-9]+ %", status), status
+    assert re.search(r"hand length \d{3} mm \((estimating|estimated|the model's; not estimated yet)\)", status)
+    page.get_by_role("button", name="Recalibrate").click()
+    wait_until(lambda: "estimating the hand's size anew" in page.inner_text("body"), 20,
+               "the tracker to recalibrate", proc)
+    page.get_by_role("button", name="Calibrate fingers").click()
+    wait_until(lambda: page.get_attribute("#wo-calibration", "data-step") == "open", 20,
+               "the calibration's first step", proc)
+    assert "hold your hand open" in page.inner_text("#wo-calibration") or \
+        "keep your hand open" in page.inner_text("#wo-calibration")
+    wait_until(lambda: page.get_attribute("#wo-calibration", "data-step") == "flex", 60,
+               "the calibration's second step", proc)
+    wait_until(lambda: page.get_attribute("#wo-calibration", "data-step") == "", 150,
+               "the calibration to finish", proc)
+    assert page.inner_text("#wo-calibration").startswith("calibrated thumb, index, middle, ring, pinky")
+    assert all(x["calibrated"] == "1" for x in meters(page))
+    assert "app: calibrating the fingers" in log_path.read_text()
 
 
 # --------------------------------------------------------------------------- finding the browser
