@@ -368,6 +368,13 @@ def test_page_builds_and_updates_without_a_browser():
         assert ui.hand_mesh.visible and ui.hand_mesh.vertices.shape[1] == 3
         assert 'class="wo-note"' in ui.feed.content
         assert "fps" in ui.status.content and "hand length **190 mm** (the model's" in ui.status.content
+        import importlib.util
+
+        spec = importlib.util.spec_from_file_location("latency", ROOT / "scripts" / "measure_note_latency.py")
+        latency = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(latency)
+        (fps, median, sd, p90, n), = latency.STATS.findall(ui.stats_line())   # what the script reads
+        assert int(n) >= 1 and 0 < float(median) < 1000
         assert ui.meters.content.count('class="wo-meter"') == 5 and 'data-threshold="0.400"' in ui.meters.content
         assert ui.calibrate.visible and not ui.cancel.visible and ui.recalibrate.label == "Recalibrate"
         inst.request("calibrate")
