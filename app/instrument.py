@@ -1,11 +1,15 @@
 """The instrument's engine: source -> tracker -> gesture recognizer -> notes, in one thread.
 
 :class:`Instrument` owns the playing thread. Each frame of the current source is handed to the
-recorder (``--record``), tracked, and the recognizer turns the fitted hand into notes; each note
-is played here (sounddevice), queued for the water surface, and appended to the note feed the
-browsers play. The UI reads a :class:`Snapshot` of the latest frame and the
-:class:`~app.messages.MessageLog`, and steps the water at its own rate; changing the source is a
-request the playing thread carries out (OpenGL contexts and the camera stay in it).
+recorder (``--record``), tracked, and :class:`~app.fingers.FingerPlay` turns the fitted hand into
+notes, releases and meter levels (and feeds a calibration); each note is played here
+(sounddevice), queued for the water surface, and appended to the note feed the browsers play,
+and every frame goes to the MIDI and OSC outputs (:class:`~app.outputs.Outputs`). The UI reads a
+:class:`Snapshot` of the latest frame and the :class:`~app.messages.MessageLog`, and steps the
+water at its own rate; changing the source, recalibrating the tracker's hand shape and
+calibrating the fingers are requests the playing thread carries out (OpenGL contexts, the camera
+and the trackers stay in it). The hand shape a tracker estimated is the session's: the next
+tracker (another source) starts from it.
 
 Nothing fails silently. Opening a source, building its tracker, reading, tracking and
 recognizing a frame are each guarded: a failure is a one-line message (page and log) and the

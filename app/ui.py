@@ -4,8 +4,10 @@ The scene is in the depth camera's frame (X right, Y up, Z toward the viewer, me
 fitted hand model and the hand's point cloud float over a pool of water lying below them, and
 five oscillators sit on the water on an arc, one per finger; each lights up and ripples the
 water when its note plays. The panel holds the sound button and note log (both from
-:mod:`app.browser_audio`), the live frame rate and tracker stage times, and tabs for playing
-(sound, volume, sensitivity), the source, and what the scene shows.
+:mod:`app.browser_audio`), the finger meters and the calibration's prompt (:mod:`app.meters`),
+the status (frame rate, the tracker's fit, the estimated hand length, stage times, source,
+outputs), and tabs for playing (sound, volume, sensitivity, Calibrate fingers, Recalibrate), the
+source, and what the scene shows.
 
 Everything is shared by all tabs (viser's server-level GUI and scene); a tab only sets its own
 camera when it connects, so opening, closing or reloading one disturbs nothing else.
