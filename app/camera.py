@@ -13,7 +13,6 @@ frames' sequence numbers are frames the device queue dropped, and are counted.
 
 from __future__ import annotations
 
-import logging
 import os
 from datetime import timedelta
 from typing import Any, Callable
@@ -24,9 +23,7 @@ from tracker.camera import Intrinsics
 
 from .bounded import bounded
 from .config import SourceConfig
-from .sources import DepthFrame, RawFrame, Source, SourceError, fit_depth
-
-log = logging.getLogger("app")
+from .sources import DepthFrame, LiveSource, RawFrame, SourceError, fit_depth
 
 
 def search_cameras(timeout: float = 3.0) -> tuple[list, str]:
@@ -91,7 +88,7 @@ def _start_device(device_info, config: SourceConfig):
     return queue, intrinsics_for, close
 
 
-class CameraSource(Source):
+class CameraSource(LiveSource):
     """Depth frames from a depthai message queue (an OAK-D's stereo depth, uint16 mm).
 
     Parameters
@@ -108,20 +105,15 @@ class CameraSource(Source):
     """
 
     kind = "camera"
-    realtime = True
 
     def __init__(self, queue: Any, intrinsics_for: Callable[[int, int], Intrinsics], name: str,
                  config: SourceConfig = SourceConfig(), hand: str = "right",
                  on_close: Callable[[], None] | None = None):
-        self.config = config
-        self._queue, self._intrinsics_for, self._on_close = queue, intrinsics_for, on_close
+        self._queue, self._intrinsics_for = queue, intrinsics_for
         self._K_raw: Intrinsics | None = None
-        self._t0: float | None = None
-        self._last_seq: int | None = None
-        self._i = 0
         w, h = config.camera_size
         _, K = fit_depth(np.zeros((h, w), np.float32), intrinsics_for(w, h), config.width, config.height)
-        super().__init__(name, K, hand, config.camera_fps)
+        super().__init__(name, K, hand, config.camera_fps, config, on_close)
 
     @classmethod
     def open(cls, config: SourceConfig = SourceConfig(), hand: str = "right") -> "CameraSource":
@@ -141,14 +133,8 @@ class CameraSource(Source):
         h, w = data.shape
         if self._K_raw is None or (self._K_raw.width, self._K_raw.height) != (w, h):
             self._K_raw = self._intrinsics_for(w, h)
-        seq = int(msg.getSequenceNum())
-        # a sequence number that goes back is a restarted device: nothing to count
-        dropped = max(0, seq - self._last_seq - 1) if self._last_seq is not None else 0
-        self._last_seq = seq
-        self.dropped += dropped
-        ts = msg.getTimestamp().total_seconds()
-        self._t0 = ts if self._t0 is None else self._t0
-        return RawFrame(data.astype(np.uint16, copy=False), 1.0, self._K_raw, ts - self._t0, dropped)
+        t, dropped = self._stamp(int(msg.getSequenceNum()), msg.getTimestamp().total_seconds())
+        return RawFrame(data.astype(np.uint16, copy=False), 1.0, self._K_raw, t, dropped)
 
     def read(self) -> DepthFrame:
         """The newest frame, with every frame delivered since the last read.
@@ -167,20 +153,4 @@ class CameraSource(Source):
         if not msgs:
             raise SourceError(f"the OAK-D camera sent no frame for {self.config.camera_frame_timeout_s:g} s "
                               "(unplugged?)")
-        delivered = [self._raw(m) for m in msgs]
-        newest = delivered[-1]
-        depth, K = fit_depth(newest.data.astype(np.float32), newest.intrinsics,
-                             self.config.width, self.config.height)
-        self.intrinsics = K
-        frame = DepthFrame(depth, newest.t, self._i, delivered=delivered)
-        self._i += 1
-        return frame
-
-    def close(self) -> None:
-        if self._on_close is None:
-            return
-        try:
-            self._on_close()
-        except Exception as e:  # noqa: BLE001 - closing must not raise
-            log.debug("closing the camera: %s", e)
-        self._on_close = None
+        return self._deliver([self._raw(m) for m in msgs])

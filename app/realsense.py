@@ -26,7 +26,7 @@ from tracker.camera import Intrinsics
 
 from .bounded import bounded
 from .config import SourceConfig
-from .sources import DepthFrame, RawFrame, Source, SourceError, fit_depth
+from .sources import DepthFrame, LiveSource, RawFrame, SourceError, fit_depth
 
 log = logging.getLogger("app")
 
@@ -84,7 +84,7 @@ def _start(rs: Any, device: dict, config: SourceConfig):
     return pipeline, K, scale_m * 1e3
 
 
-class RealSenseSource(Source):
+class RealSenseSource(LiveSource):
     """Depth frames from a pyrealsense2 pipeline (uint16 z16 frames, ``unit_mm`` each).
 
     Parameters
@@ -104,22 +104,16 @@ class RealSenseSource(Source):
     """
 
     kind = "realsense"
-    realtime = True
 
     def __init__(self, pipeline: Any, intrinsics: Intrinsics, unit_mm: float, name: str,
                  config: SourceConfig = SourceConfig(), hand: str = "right", fps: float = 30.0,
                  on_close: Callable[[], None] | None = None):
         if not unit_mm > 0:
             raise SourceError(f"the RealSense camera reports a depth scale of {unit_mm} mm, not positive")
-        self.config, self.unit_mm, self.K_raw = config, float(unit_mm), intrinsics
-        self._pipeline = pipeline
-        self._on_close = on_close if on_close is not None else pipeline.stop
-        self._t0: float | None = None
-        self._last: int | None = None
-        self._i = 0
+        self.unit_mm, self.K_raw, self._pipeline = float(unit_mm), intrinsics, pipeline
         _, K = fit_depth(np.zeros((intrinsics.height, intrinsics.width), np.float32), intrinsics,
                          config.width, config.height)
-        super().__init__(name, K, hand, fps)
+        super().__init__(name, K, hand, fps, config, on_close if on_close is not None else pipeline.stop)
 
     @classmethod
     def open(cls, config: SourceConfig = SourceConfig(), hand: str = "right", rs: Any = None) -> "RealSenseSource":
@@ -144,14 +138,8 @@ class RealSenseSource(Source):
         if data.shape != (K.height, K.width):
             raise SourceError(f"the RealSense camera sent a depth frame of shape {data.shape}, "
                               f"expected ({K.height}, {K.width})")
-        n = int(depth.get_frame_number())
-        # a frame number that goes back is a restarted stream: nothing to count
-        dropped = max(0, n - self._last - 1) if self._last is not None else 0
-        self._last = n
-        self.dropped += dropped
-        ts = float(depth.get_timestamp()) / 1e3
-        self._t0 = ts if self._t0 is None else self._t0
-        return RawFrame(data, self.unit_mm, K, ts - self._t0, dropped)
+        t, dropped = self._stamp(int(depth.get_frame_number()), float(depth.get_timestamp()) / 1e3)
+        return RawFrame(data, self.unit_mm, K, t, dropped)
 
     def read(self) -> DepthFrame:
         """The newest frame, with every frame delivered since the last read.
@@ -175,20 +163,4 @@ class RealSenseSource(Source):
             if "didn't arrive" in text:
                 raise SourceError(f"the RealSense camera sent no frame for {timeout:g} s (unplugged?)") from None
             raise SourceError(f"the RealSense camera stopped ({text})") from None
-        delivered = [self._raw(s) for s in sets]
-        newest = delivered[-1]
-        depth, K = fit_depth(newest.data * np.float32(self.unit_mm), newest.intrinsics,
-                             self.config.width, self.config.height)
-        self.intrinsics = K
-        frame = DepthFrame(depth, newest.t, self._i, delivered=delivered)
-        self._i += 1
-        return frame
-
-    def close(self) -> None:
-        if self._on_close is None:
-            return
-        try:
-            self._on_close()
-        except Exception as e:  # noqa: BLE001 - closing must not raise
-            log.debug("closing the RealSense camera: %s", e)
-        self._on_close = None
+        return self._deliver([self._raw(s) for s in sets])

@@ -121,6 +121,60 @@ def fit_depth(depth: np.ndarray, K: Intrinsics, width: int, height: int) -> tupl
     return np.ascontiguousarray(depth, dtype=np.float32), K
 
 
+# --------------------------------------------------------------------------- cameras
+
+class LiveSource(Source):
+    """Base of the cameras (:mod:`app.camera`, :mod:`app.realsense`): frames on the camera's own
+    clock, numbered by it (a gap is frames it lost, counted), handed over all at once (the newest
+    tracked, all recorded), and the device released by ``on_close``.
+
+    Parameters
+    ----------
+    name, intrinsics, hand, fps : as :class:`Source` (``intrinsics``: the tracked frames').
+    config : SourceConfig
+    on_close : releases the device, or None.
+    """
+
+    realtime = True
+
+    def __init__(self, name: str, intrinsics: Intrinsics, hand: str, fps: float, config: SourceConfig,
+                 on_close=None):
+        super().__init__(name, intrinsics, hand, fps)
+        self.config, self._on_close = config, on_close
+        self._t0: float | None = None
+        self._last: int | None = None
+        self._i = 0
+
+    def _stamp(self, number: int, t: float) -> tuple[float, int]:
+        """A frame's time from the first frame (s) and how many frames were lost just before it,
+        from its number (``t`` on the camera's clock, s). A number that goes back is a restarted
+        device: nothing lost."""
+        dropped = max(0, number - self._last - 1) if self._last is not None else 0
+        self._last = number
+        self.dropped += dropped
+        self._t0 = t if self._t0 is None else self._t0
+        return t - self._t0, dropped
+
+    def _deliver(self, delivered: list[RawFrame]) -> DepthFrame:
+        """The frame to track (the newest, cropped and scaled) with every frame delivered."""
+        newest = delivered[-1]
+        depth, K = fit_depth(newest.data * np.float32(newest.unit_mm), newest.intrinsics,
+                             self.config.width, self.config.height)
+        self.intrinsics = K
+        frame = DepthFrame(depth, newest.t, self._i, delivered=delivered)
+        self._i += 1
+        return frame
+
+    def close(self) -> None:
+        if self._on_close is None:
+            return
+        try:
+            self._on_close()
+        except Exception as e:  # noqa: BLE001 - closing must not raise
+            log.debug("closing %s: %s", self.name, e)
+        self._on_close = None
+
+
 # --------------------------------------------------------------------------- recordings
 
 class RecordingSource(Source):
