@@ -33,7 +33,8 @@ def run_app(*args, timeout=60, patch: str = ""):
 def test_help():
     res = run_app("--help")
     assert res.returncode == 0
-    for word in ("--source", "--host", "--port", "--record", "--loop", "127.0.0.1", "8080"):
+    for word in ("--source", "--host", "--port", "--record", "--loop", "127.0.0.1", "8080", "--midi",
+                 "--midi-channel", "--osc", "realsense", "Water Oscillator"):
         assert word in res.stdout
 
 
@@ -45,6 +46,10 @@ def test_cli_errors_are_one_line(tmp_path):
     one_line_error(run_app("--source", "synthetic", "--record", tmp_path / "notes"), "not empty")
     assert (tmp_path / "notes" / "a.txt").read_text() == "x"
     one_line_error(run_app("--port", "0"), "--port")
+    one_line_error(run_app("--midi-channel", "17"), "--midi-channel must be 1..16, got 17")
+    one_line_error(run_app("--osc", "localhost"), "--osc must be HOST:PORT", "'localhost'")
+    one_line_error(run_app("--osc", "no-such-host.invalid:9000"), "--osc no-such-host.invalid:9000",
+                   "not a known host name or address")
     (tmp_path / "bad").mkdir()
     (tmp_path / "bad" / "meta.json").write_text("{oops")
     one_line_error(run_app("--source", tmp_path / "bad"), "meta.json", "malformed")

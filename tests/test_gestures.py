@@ -172,6 +172,12 @@ def test_bench_cli_truth_only(tmp_path):
     report = json.loads(out.read_text())
     assert report["truth"]["precision"] == 1.0 and report["truth"]["recall"] == 1.0
     assert "| ground truth | all |" in res.stdout
+    assert set(report["rules"]) == {"distance", "speed", "peak"} and report["default_rule"] == "speed"
+    assert report["truth"] == report["rules"]["speed"]["truth"]
+    timing = report["truth"]["delay_ms"]
+    assert 60 < timing["start"]["median"] < 150 and -30 < timing["peak"]["median"] < 40
+    assert 0 < timing["peak"]["sd"] < 15
+    assert "| ground truth | speed (default) |" in res.stdout and "delay from peak speed" in res.stdout
 
 
 @pytest.mark.parametrize("rule", ["distance", "speed", "peak"])
