@@ -2,7 +2,7 @@
 
 :func:`search_realsense` is bounded in time, so a machine without a camera never hangs.
 :meth:`RealSenseSource.open` starts the first camera's depth stream (z16, 640 x 480 at 30 fps
-by default, which both families give; any depth stream the camera offers otherwise) and
+by default, which both families give; the camera's default depth stream otherwise) and
 takes its intrinsics and depth scale from the started stream, as the camera reports them: a
 D400's depth comes in 1 mm units, an SR300/SR305's in 1/8 mm. librealsense's pixel
 coordinates have (0, 0) at the centre of the top-left pixel and its depth is along the optical
@@ -76,7 +76,7 @@ def _start(rs: Any, device: dict, config: SourceConfig):
         cfg = rs.config()
         if device["serial"]:
             cfg.enable_device(device["serial"])
-        cfg.enable_stream(rs.stream.depth, rs.format.z16)
+        cfg.enable_stream(rs.stream.depth)
         profile = pipeline.start(cfg)
     scale_m = float(profile.get_device().first_depth_sensor().get_depth_scale())
     i = profile.get_stream(rs.stream.depth).as_video_stream_profile().get_intrinsics()

@@ -187,9 +187,7 @@ class InstrumentUI:
 
         @self.sensitivity.on_update
         def _(_event) -> None:
-            inst.set_sensitivity(self.sensitivity.value)
-            self.threshold.content = self._threshold_text()
-            log.info("sensitivity %.2f (threshold %.0f mm)", inst.sensitivity, inst.threshold_mm)
+            self.set_sensitivity(self.sensitivity.value)
 
         @self.calibrate.on_click
         def _(_event) -> None:
@@ -214,6 +212,14 @@ class InstrumentUI:
         @self.show_water.on_update
         def _(_event) -> None:
             self.water_mesh.visible = self.show_water.value
+
+    def set_sensitivity(self, value: float) -> None:
+        """The sensitivity slider moved: the instrument's thresholds, the text and a log line."""
+        inst = self.instrument
+        inst.set_sensitivity(value)
+        self.threshold.content = self._threshold_text()
+        log.info("sensitivity %.2f (thresholds %s mm)", inst.sensitivity,
+                 " ".join(f"{x:.0f}" for x in inst.threshold_mm))
 
     def _threshold_text(self) -> str:
         mm = self.instrument.threshold_mm

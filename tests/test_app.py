@@ -385,6 +385,10 @@ def test_page_builds_and_updates_without_a_browser():
         assert wait_for(lambda: not inst.fingers.calibrating)
         ui.update(0.05)
         assert "calibration cancelled" in ui.meters.content and ui.calibrate.visible
+        ui.set_sensitivity(2.0)                          # the slider's handler
+        assert "C5 20, D5 20, E5 20, G5 20, A5 20" in ui.threshold.content
+        ui.update(0.05)
+        assert 'data-threshold="0.200"' in ui.meters.content
     finally:
         inst.stop()
         server.stop()

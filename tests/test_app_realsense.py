@@ -125,3 +125,25 @@ def test_source_realsense_without_a_camera_says_so_and_plays_the_demo(tmp_path):
     finally:
         app.stop(signal.SIGTERM, timeout=20)
     assert app.proc.returncode == 0, app.log()
+
+
+def test_the_fake_uses_the_real_modules_calls():
+    """What the source calls on the fake exists in pyrealsense2, with these arguments."""
+    import pyrealsense2 as rs
+
+    cfg = rs.config()
+    cfg.enable_stream(rs.stream.depth, 640, 480, rs.format.z16, 30)       # the overloads used
+    cfg.enable_stream(rs.stream.depth)
+    cfg.enable_device("0123")
+    for name in ("name", "serial_number", "product_line"):
+        assert hasattr(rs.camera_info, name)
+    for cls, methods in ((rs.pipeline, ("start", "stop", "wait_for_frames", "poll_for_frames")),
+                         (rs.pipeline_profile, ("get_device", "get_stream")),
+                         (rs.device, ("supports", "get_info", "first_depth_sensor")),
+                         (rs.depth_sensor, ("get_depth_scale",)),
+                         (rs.stream_profile, ("as_video_stream_profile",)),
+                         (rs.video_stream_profile, ("get_intrinsics",)),
+                         (rs.composite_frame, ("get_depth_frame",)),
+                         (rs.frame, ("get_data", "get_frame_number", "get_timestamp"))):
+        assert all(hasattr(cls, m) for m in methods), cls
+    assert {"fx", "fy", "ppx", "ppy", "width", "height"} <= set(dir(rs.intrinsics))
