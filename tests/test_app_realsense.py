@@ -1,6 +1,7 @@
 """The RealSense source on a fake pyrealsense2 (frames, intrinsics, depth scale, drops,
 failures, recording), and ``--source realsense`` with no camera: one line, then the demo."""
 
+import os
 import signal
 import time
 
@@ -111,10 +112,12 @@ NO_REALSENSE = "import pyrealsense2 as rs, types; rs.context = lambda: types.Sim
 
 def test_source_realsense_without_a_camera_says_so_and_plays_the_demo(tmp_path):
     """What a user without a camera sees: one line within a few seconds, then the demo plays
-    (pyrealsense2's search is made to find nothing, so that this holds with a camera attached)."""
+    (pyrealsense2's search is made to find nothing, so that this holds with a camera attached).
+    With ``--midi`` on a machine without an ALSA sequencer (as this one), one more line, and the
+    app plays on."""
     t0 = time.monotonic()
-    app = AppProcess(["--source", "realsense", "--port", free_port(), "--no-local-sound"], tmp_path / "app.log",
-                     prelude=NO_REALSENSE)
+    app = AppProcess(["--source", "realsense", "--port", free_port(), "--no-local-sound", "--midi"],
+                     tmp_path / "app.log", prelude=NO_REALSENSE)
     try:
         app.url(60)
         assert wait_for(lambda: "playing recording" in app.log(), 30)
@@ -122,6 +125,10 @@ def test_source_realsense_without_a_camera_says_so_and_plays_the_demo(tmp_path):
         said = [line for line in lines if "RealSense" in line]
         assert said == ["app: warning: no RealSense camera found (no device attached); playing the demo recording"]
         assert time.monotonic() - t0 < 30
+        if not os.path.exists("/dev/snd/seq"):
+            midi = [line for line in lines if "MIDI" in line or "ALSA" in line]
+            assert len(midi) == 1 and midi[0].startswith("app: warning: no MIDI output: this machine has no "
+                                                         "ALSA sequencer") and midi[0].endswith("playing on without MIDI")
     finally:
         app.stop(signal.SIGTERM, timeout=20)
     assert app.proc.returncode == 0, app.log()
