@@ -68,13 +68,11 @@ def main(argv: list[str] | None = None) -> int:
             start = seq()
             while seq() < start + args.notes:
                 time.sleep(0.2)
-            last = seq()
-            while seq() == last:                    # shoot just after a fresh note ...
-                time.sleep(0.05)
+            page.mouse.move(5, 5)                   # no tooltip in the picture
             flash = page.locator('#wo-meters .wo-meter[data-flash="1"]')
             t0 = time.monotonic()
-            while flash.count() == 0 and time.monotonic() - t0 < 1.0:
-                time.sleep(0.03)                    # ... once its meter flashes
+            while flash.count() == 0 and time.monotonic() - t0 < 60:
+                time.sleep(0.02)                    # shoot just after a note, while its meter flashes
             for k in range(args.burst):
                 page.screenshot(path=args.out if args.burst == 1 else args.out.replace(".png", f"_{k}.png"))
                 time.sleep(0.25)
