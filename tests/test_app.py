@@ -140,11 +140,13 @@ def test_local_sound_mixes_notes_in_the_callback(monkeypatch):
 # --------------------------------------------------------------------------- sources
 
 def no_camera(monkeypatch):
-    """depthai's device search reports nothing attached, as on a machine without an OAK-D (the
-    tests below then mean the same with one attached)."""
+    """depthai's and pyrealsense2's device searches report nothing attached, as on a machine
+    without a camera (the tests below then mean the same with one attached)."""
     import depthai as dai
+    import pyrealsense2 as rs
 
     monkeypatch.setattr(dai.Device, "getAllAvailableDevices", staticmethod(lambda: []))
+    monkeypatch.setattr(rs, "context", lambda: SimpleNamespace(query_devices=lambda: []))
 
 
 def test_the_camera_search_is_bounded(monkeypatch):
@@ -272,7 +274,7 @@ def test_a_recording_that_ends_stops_cleanly(tmp_path):
         opened.append(spec)
         return RecordingSource(spec, loop=False)
 
-    def factory(K, hand):
+    def factory(K, hand, shape=None):
         trackers.append(FakeTracker(K, hand))
         return trackers[-1]
 
@@ -294,7 +296,7 @@ def test_a_looping_recording_keeps_playing(tmp_path):
     rec = write_recording(tmp_path / "r", n=3)
     trackers = []
     inst = Instrument(AppConfig(), lambda spec: None,
-                      tracker_factory=lambda K, hand: trackers.append(FakeTracker(K, hand)) or trackers[-1])
+                      tracker_factory=lambda K, hand, shape=None: trackers.append(FakeTracker(K, hand)) or trackers[-1])
     inst.start(RecordingSource(rec, loop=True))
     assert wait_for(lambda: inst.snapshot().frames >= 8)
     assert inst.snapshot().status == "playing"
@@ -308,7 +310,7 @@ def test_notes_reach_sound_water_feed_and_listeners():
     played = []
     sound = SimpleNamespace(play=lambda i, v: played.append(i), close=lambda: None, muted=False, volume=1.0)
     inst = Instrument(AppConfig(), lambda spec: None, local_sound=sound,
-                      tracker_factory=lambda K, hand: FakeTracker(K, hand, perf))
+                      tracker_factory=lambda K, hand, shape=None: FakeTracker(K, hand, perf))
     heard = []
     inst.listeners.append(heard.append)
     src = SyntheticSource(noise=False)
@@ -332,7 +334,7 @@ def test_an_unavailable_source_keeps_the_current_one(tmp_path):
     def opener(spec):
         raise SourceError("no OAK-D camera found (no device attached)")
 
-    inst = Instrument(AppConfig(), opener, tracker_factory=lambda K, hand: FakeTracker(K, hand))
+    inst = Instrument(AppConfig(), opener, tracker_factory=lambda K, hand, shape=None: FakeTracker(K, hand))
     inst.start(RecordingSource(rec, loop=True))
     assert wait_for(lambda: inst.snapshot().frames > 2)
     inst.request_source("camera")
@@ -352,7 +354,7 @@ def test_page_builds_and_updates_without_a_browser():
 
     perf = melody()
     inst = Instrument(AppConfig(), lambda spec: None,
-                      tracker_factory=lambda K, hand: FakeTracker(K, hand, perf))
+                      tracker_factory=lambda K, hand, shape=None: FakeTracker(K, hand, perf))
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     try:
         assert server.get_host() == "127.0.0.1"
@@ -365,7 +367,28 @@ def test_page_builds_and_updates_without_a_browser():
             ui.update(0.05)
         assert ui.hand_mesh.visible and ui.hand_mesh.vertices.shape[1] == 3
         assert 'class="wo-note"' in ui.feed.content
-        assert "fps" in ui.status.content
+        assert "fps" in ui.status.content and "hand length **190 mm** (the model's" in ui.status.content
+        import importlib.util
+
+        spec = importlib.util.spec_from_file_location("latency", ROOT / "scripts" / "measure_note_latency.py")
+        latency = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(latency)
+        (fps, median, sd, p90, n), = latency.STATS.findall(ui.stats_line())   # what the script reads
+        assert int(n) >= 1 and 0 < float(median) < 1000
+        assert ui.meters.content.count('class="wo-meter"') == 5 and 'data-threshold="0.400"' in ui.meters.content
+        assert ui.calibrate.visible and not ui.cancel.visible and ui.recalibrate.label == "Recalibrate"
+        inst.request("calibrate")
+        assert wait_for(lambda: inst.fingers.calibrating)
+        ui.update(0.05)
+        assert 'data-step="open"' in ui.meters.content and ui.cancel.visible and not ui.calibrate.visible
+        inst.request("cancel")
+        assert wait_for(lambda: not inst.fingers.calibrating)
+        ui.update(0.05)
+        assert "calibration cancelled" in ui.meters.content and ui.calibrate.visible
+        ui.set_sensitivity(2.0)                          # the slider's handler
+        assert "C5 20, D5 20, E5 20, G5 20, A5 20" in ui.threshold.content
+        ui.update(0.05)
+        assert 'data-threshold="0.200"' in ui.meters.content
     finally:
         inst.stop()
         server.stop()
