@@ -122,8 +122,10 @@ def truth_states(perf, model) -> list:
     return out
 
 
-def tracked_states(perf, hand: str = "right", seed: int = 0, progress=None):
-    """Render ``perf`` with Kinect noise and run the real tracker; (states, tracker ms per frame)."""
+def tracked_states(perf, hand: str = "right", seed: int = 0, progress=None, shape=None):
+    """Render ``perf`` with Kinect noise, played by the hand ``shape`` (default: the model's
+    hand on side ``hand``), and run the real tracker, never told the shape; (states, tracker ms
+    per frame)."""
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     from tracker.camera import Intrinsics
     from tracker.model import HandModel, HandShape
@@ -137,8 +139,9 @@ def tracked_states(perf, hand: str = "right", seed: int = 0, progress=None):
     noise = KinectNoise()
     states, ms = [], []
     frames = range(len(poses))
-    with Renderer(K, HandModel(HandShape(hand=hand)), background_mm=BACKGROUND_MM) as renderer, \
-            Tracker(K, hand=hand, fps=FPS) as tracker:
+    shape = shape or HandShape(hand=hand)
+    with Renderer(K, HandModel(shape), background_mm=BACKGROUND_MM) as renderer, \
+            Tracker(K, hand=shape.hand, fps=FPS) as tracker:
         for i in (progress(frames) if progress else frames):
             depth = noise.apply(renderer.render(poses[i], with_points=False).depth_mm, rng)
             t0 = time.perf_counter()
@@ -166,23 +169,27 @@ def recognize(states, config=None, model=None, timing: list | None = None) -> li
     return notes
 
 
-def run(performances=None, with_tracker: bool = True, progress=None) -> dict:
+def run(performances=None, with_tracker: bool = True, progress=None, shape=None) -> dict:
     """Score every performance with every firing rule; returns the JSON report.
 
     ``report["truth"]`` and ``report["tracker"]`` hold the default rule's scores
-    (``GestureConfig.fire_on``), ``report["rules"][rule]`` every rule's.
+    (``GestureConfig.fire_on``), ``report["rules"][rule]`` every rule's. ``shape`` is the
+    playing hand (a ``tracker.model.HandShape``: size, finger lengths, side; default the
+    model's right hand); the tracker is never told it.
     """
-    from tracker.model import HandModel
+    from tracker.model import HandModel, HandShape
 
     from .config import GestureConfig
     from .gestures import FIRE_RULES
     from .performance import benchmark_performances
 
     performances = performances or benchmark_performances()
-    model = HandModel()
+    shape = shape or HandShape()
+    model = HandModel(shape)
     default = GestureConfig().fire_on
     configs = {rule: replace(GestureConfig(), fire_on=rule) for rule in FIRE_RULES}
     report = {"fps": FPS, "match_window_s": MATCH_WINDOW_S, "default_rule": default,
+              "hand": shape.to_json() | {"side": shape.hand},
               "performances": {}, "rules": {}}
     kinds = ("truth", "tracker") if with_tracker else ("truth",)
     totals = {(k, r): Score() for k in kinds for r in FIRE_RULES}
@@ -191,7 +198,7 @@ def run(performances=None, with_tracker: bool = True, progress=None) -> dict:
         entry = {"frames": int(round(perf.duration * FPS)), "expected_notes": len(perf.expected)}
         states = {"truth": truth_states(perf, model)}
         if with_tracker:
-            states["tracker"], ms = tracked_states(perf, progress=progress)
+            states["tracker"], ms = tracked_states(perf, progress=progress, shape=shape)
             tracker_ms += ms
             entry["hand_found"] = round(float(np.mean([s.hand_found for s in states["tracker"]])), 4)
         for kind in kinds:
@@ -261,18 +268,27 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--json", metavar="FILE", help="also write the full report as JSON")
     b.add_argument("--truth-only", action="store_true",
                    help="only the ground-truth fingertips (seconds; no tracker)")
+    b.add_argument("--scale", type=float, default=1.0,
+                   help="the playing hand's size (1 = the model's adult hand; the tracker is not told)")
+    b.add_argument("--hand", choices=("right", "left"), default="right", help="the playing hand's side")
     args = parser.parse_args(argv)
+    if not 0.5 <= args.scale <= 1.5:
+        print(f"python -m app.gestures bench: error: --scale {args.scale:g}: give a hand size "
+              "between 0.5 and 1.5", file=sys.stderr)
+        return 2
+    from tracker.model import HandShape
+
     from tqdm import tqdm
 
     t0 = time.time()
-    report = run(with_tracker=not args.truth_only,
+    report = run(with_tracker=not args.truth_only, shape=HandShape(scale=args.scale, hand=args.hand),
                  progress=lambda it: tqdm(it, desc="tracking", unit="frame", leave=False, disable=None))
     report["seconds"] = round(time.time() - t0, 1)
     print(_table(report))
     if "tracker" in report:
         r = report["tracker"]
         f = report["frame_ms"]
-        print(f"\nreal tracker, fires on {report['default_rule']}: precision {100 * r['precision']:.1f} %, "
+        print(f"\n{args.hand} hand, scale {args.scale:g}; real tracker, fires on {report['default_rule']}: precision {100 * r['precision']:.1f} %, "
               f"recall {100 * r['recall']:.1f} %, median delay {r['median_delay_ms']:.0f} ms from the "
               f"flexion's start; live, each frame also takes {f['median']:.0f} ms (sd {f['sd']:.0f}, "
               f"p90 {f['p90']:.0f}) to track and recognize; {report['seconds']:.0f} s")

@@ -224,3 +224,9 @@ def test_a_calibration_moves_each_fingers_open_level_and_threshold():
     assert [n.finger for n in notes] == ["middle"]
     with pytest.raises(ValueError, match="five finite open levels and five positive thresholds"):
         rec.set_calibration(np.zeros(5), np.zeros(5))
+
+
+def test_bench_cli_refuses_a_scale_out_of_range():
+    res = subprocess.run([sys.executable, "-m", "app.gestures", "bench", "--truth-only", "--scale", "9"],
+                         capture_output=True, text=True)
+    assert res.returncode == 2 and "--scale 9" in res.stderr and len(res.stderr.strip().splitlines()) == 1
