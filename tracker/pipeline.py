@@ -194,7 +194,8 @@ class Tracker:
                              shape=self.model.shape)
         self._lost = 0
         init = self._pose is None
-        if not init and (t - self._last_t > self.config.restart_gap_s or self._jumped(det, self._predicted())):
+        predicted = None if init else self._predicted()
+        if not init and (t - self._last_t > self.config.restart_gap_s or self._jumped(det, predicted)):
             init = True
         # a fit bad for recover_after frames: start again, and again after 2, 4, 8 ... times
         # as many (a hand the model cannot explain must not cost a start every frame)
@@ -223,7 +224,7 @@ class Tracker:
             if det is not dets[0]:
                 self.detector.accept(det)
         else:
-            state = self._track(det, self._predicted(), timing, depth_mm)
+            state = self._track(det, predicted, timing, depth_mm)
             _, data = self._close_loop(state, det, depth_mm, timing, start=False)
         self._bad = 0 if state.fit.ok else self._bad + 1
         t_shape = time.perf_counter()
@@ -288,7 +289,7 @@ class Tracker:
         return out
 
     def _close_loop(self, state: HandState, det: Detection, depth_mm: np.ndarray, timing: dict,
-                    start: bool, named: bool = False) -> None:
+                    start: bool, named: bool = False):
         """Refine ``state.pose`` against the frame (after candidate starts when ``start``) and
         measure its fit; updates ``state`` in place and returns the refinement's result and
         the frame's data (None, None without a refinement). ``named``: the tips are an open
