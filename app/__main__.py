@@ -21,7 +21,8 @@ sources:
                 recording (assets/demo), else the synthetic hand
   camera        an OAK-D through depthai; fails with a message when none is attached
   realsense     an Intel RealSense (D400 series, SR300/SR305) through pyrealsense2; when none
-                is attached, one line says so and the demo recording plays
+                is attached, one line says so and the demo recording plays (with --record,
+                it is an error)
   synthetic     a virtual hand playing a melody, tracked like a real one
   demo          the bundled demo recording
   PATH          a recording folder (meta.json + depth/, see docs/conventions.md)
@@ -184,8 +185,10 @@ def _run(args: argparse.Namespace, signals: _Signals) -> int:
         # the address first: a bad host fails at once, before any camera search
         address = check_serve(args.host, args.port, config.ui.port_tries, config.ui.resolve_timeout_s)
         outputs = open_outputs(args, config, log)
+        # a take asked of a camera that is not there is an error: recording the demo instead
+        # would look like a take
         source = open_source(args.source, loop=args.loop, hand=args.hand, config=config.sources,
-                             fall_back=True)
+                             fall_back=not args.record)
     except ServeError as e:
         print(f"{PROG}: error: cannot serve the page: {e}", file=sys.stderr)
         return 2

@@ -3,6 +3,8 @@ failures, recording), and ``--source realsense`` with no camera: one line, then 
 
 import os
 import signal
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -132,6 +134,20 @@ def test_source_realsense_without_a_camera_says_so_and_plays_the_demo(tmp_path):
     finally:
         app.stop(signal.SIGTERM, timeout=20)
     assert app.proc.returncode == 0, app.log()
+
+
+def test_recording_from_a_realsense_that_is_not_there_is_an_error(tmp_path):
+    """With --record the fallback would record the demo as if it were a take: one line, exit
+    status 2, and no recording folder."""
+    take = tmp_path / "take"
+    r = subprocess.run([sys.executable, "-c", f"{NO_REALSENSE}\nimport sys\nfrom app.__main__ import main\n"
+                        "sys.exit(main(sys.argv[1:]))", "--source", "realsense", "--record", str(take),
+                        "--port", str(free_port()), "--no-local-sound"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().splitlines() == [
+        "python -m app: error: no RealSense camera found (no device attached)"], r.stderr
+    assert not take.exists()
 
 
 def test_the_fake_uses_the_real_modules_calls():
