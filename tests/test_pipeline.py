@@ -101,11 +101,11 @@ def test_ik_reaches_the_fingertips():
     assert np.median(errs) < 0.002 and np.percentile(errs, 90) < 0.005
 
 
-def _track(poses, hand="right", blank=()):
+def _track(poses, hand="right", blank=(), **tracker_kw):
     m = HandModel(HandShape(hand=hand))
     rng = np.random.default_rng(1)
     out = []
-    with Renderer(K, m, background_mm=BACKGROUND_MM) as scene, Tracker(K, hand=hand) as tr:
+    with Renderer(K, m, background_mm=BACKGROUND_MM) as scene, Tracker(K, hand=hand, **tracker_kw) as tr:
         for i, p in enumerate(poses):
             depth = np.zeros((K.height, K.width), np.float32) if i in blank else \
                 KinectNoise().apply(scene.render(p, with_points=False).depth_mm, rng)
@@ -129,6 +129,30 @@ def test_tracks_the_rotation_sequence():
     line = res[-1][0].to_json()
     assert line["fit"]["ok"] and line["fit"]["data_to_model_mm"] < 2.0
     assert line["hand_shape"]["scale"] == pytest.approx(1.0, abs=0.03)
+
+
+@pytest.mark.slow
+def test_the_papers_modes_track_end_to_end():
+    """The paper's own method (parse_mode and pose_mode "paper"), with and without the
+    refinement of beyond the paper, on 60 noisy single-finger frames. Measured: mean local error
+    10.6 deg without the refinement (worst global axis 6.8 deg) and 5.9 deg with it (2.9 deg);
+    the default tracker: 0.8 deg. Bounds a quarter above."""
+    import dataclasses
+
+    from tracker.config import TrackerConfig
+    from tracker.model import FINGER_ANGLE_INDEX
+
+    poses = sequence_poses("single-finger")[:60]
+    got = {}
+    for refine in (False, True):
+        cfg = dataclasses.replace(TrackerConfig(), refine_pose=refine)
+        res = _track(poses, parse_mode="paper", pose_mode="paper", config=cfg)
+        assert all(s.hand_found for s, _, _ in res)
+        got[refine] = (np.mean([np.degrees(np.abs(s.pose.angles - p.angles)[FINGER_ANGLE_INDEX]).mean()
+                                for (s, _, _), p in zip(res, poses)]),
+                       max(np.degrees(np.abs(s.pose.rotation - p.rotation)).max() for (s, _, _), p in zip(res, poses)))
+    assert got[False][0] < 13.0 and got[False][1] < 8.5, got
+    assert got[True][0] < 7.5 and got[True][1] < 3.6, got
 
 
 def test_left_hand_sequence():
