@@ -283,10 +283,6 @@ class RefineConfig:
     #: the detected tips' pull at a start (named tips of an open hand), and on tracked frames
     tip_weight: float = 0.1
     tracked_tip_weight: float = 0.0
-    #: two fingers' phalanges overlapping (tracker.collision): the weight per squared depth
-    #: (m^2), and the overlap allowed as a share of the two capsules' radii
-    collision_weight: float = 1.0
-    collision_slack: float = 0.1
     prior_translation: float = 1e-3
     prior_rotation: float = 1e-5
     prior_finger: float = 1e-6

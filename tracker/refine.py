@@ -14,8 +14,6 @@ angles, the 2 wrist angles) minimize, by Levenberg-Marquardt under the joint lim
       + w_z  sum_j max(0, d_obs - m - d_j)^2        free space: no skin in front of the seen
                                                     surface by more than m
       + w_t  sum_f |tip_f - t_f|^2                  the detected fingertips t_f (section 7)
-      + w_c  sum_c depth_c^2                        two fingers' phalanges overlapping
-                                                    (tracker.collision)
       + |W (theta - theta_ref)|^2                   the temporal prior
 
 with correspondences found again at each iteration (ICP). The Jacobians are analytic: every
@@ -36,7 +34,6 @@ from .fit import HandPoints, SkinDistance
 from .model import (ANGLE_INDEX, FINGERS, FOREARM_BONE, LABELS, N_BONES, WRIST_ANGLES,
                     HandModel, Kinematics, Pose, euler_to_matrix, matrix_to_euler)
 from .chains import FingerChains
-from .collision import finger_contacts
 
 #: parameter layout: translation (3), rotation increment (3), free finger angles (5 x 3:
 #: flex0, abd0, flex1), wrist (flex, dev)
@@ -336,29 +333,12 @@ class PoseRefiner:
         capped data distance, the share of skin off the hand, each point's distance."""
         kin = self.model.forward(pose)
         blocks, stats = self._blocks(pose, kin, frame, tips, tip_weight)
-        pairs = self._collisions(kin)
         J = None
         if jacobian:
             W, V = self.twists(pose, kin)
-            J = np.vstack([self._rows(W, V, b, x, a) for b, x, a, _ in blocks] +
-                          [self._rows(W, V, b1, x1, a1) + self._rows(W, V, b2, x2, a2)
-                           for b1, x1, a1, b2, x2, a2, _ in pairs])
-        r = np.concatenate([res for *_, res in blocks] + [res for *_, res in pairs])
+            J = np.vstack([self._rows(W, V, b, x, a) for b, x, a, _ in blocks])
+        r = np.concatenate([res for *_, res in blocks])
         return r, J, stats
-
-    def _collisions(self, kin: Kinematics) -> list:
-        """The collision term's residuals as pair blocks (bones, points, directions of one
-        capsule, the same of the other, residuals): each overlap's depth changes as
-        -n . (dx_i - dx_j) with n from x_j toward x_i."""
-        cfg = self.cfg
-        if cfg.collision_weight <= 0:
-            return []
-        a, ab = self.skin.segments(kin)
-        c = finger_contacts(a, ab, self.skin.r0, self.skin.r1, cfg.collision_slack)
-        if not len(c.depth):
-            return []
-        w = np.sqrt(cfg.collision_weight)
-        return [(1 + c.i, c.x_i, -c.normal * w, 1 + c.j, c.x_j, c.normal * w, c.depth * w)]
 
     # ---- the hand's shape (tracker.shape)
     def _shape_rows(self, pose: Pose, kin: Kinematics, bones, x, a) -> np.ndarray:
