@@ -323,17 +323,19 @@ class FitMeasure:
         return int(round(self.cfg.slack_m * K.fx / max(z, 1e-3)))
 
     def measure(self, pose: Pose | None, hand: HandPoints, K: Intrinsics,
-                max_points: int | None = None, distances: np.ndarray | None = None) -> Fit:
+                max_points: int | None = None, distances: np.ndarray | None = None,
+                kin: Kinematics | None = None) -> Fit:
         """The fit of ``pose`` to the hand points of one frame.
 
         ``max_points`` evenly subsamples the hand's points for data to model (the tracker's
         per-frame use; the median hardly moves); ``distances`` gives them instead, when
-        already known (the refinement's, of a sample of the hand's points, m).
+        already known (the refinement's, of a sample of the hand's points, m); ``kin`` is
+        ``pose``'s kinematics, when already computed.
         """
         if pose is None or not hand.found:
             return Fit.none()
         cfg = self.cfg
-        kin = self.model.forward(pose)
+        kin = self.model.forward(pose) if kin is None else kin
         if distances is None:
             pts = hand.points
             if max_points and len(pts) > max_points:

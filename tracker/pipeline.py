@@ -297,7 +297,7 @@ class Tracker:
         cfg = self.config
         t0 = time.perf_counter()
         hand = self.hand_points(det, depth_mm)
-        distances = res = data = None
+        distances = res = data = kin = None
         if cfg.refine_pose and hand.found:
             data = FrameData.build(hand, self.K, cfg.refine.max_points,
                                    slack_px=cfg.refine.silhouette_slack_px, seed=self.frame)
@@ -339,7 +339,7 @@ class Tracker:
         t1 = time.perf_counter()
         # data to model from the refinement's distances (a sample of the hand's points)
         state.fit = self.fit_measure.measure(state.pose, hand, self.K, max_points=cfg.fit_points,
-                                             distances=distances) if hand.found else Fit.none()
+                                             distances=distances, kin=kin) if hand.found else Fit.none()
         state.shape = self.model.shape
         timing["refine"] = timing.get("refine", 0.0) + (t1 - t0) * 1e3
         timing["fit"] = timing.get("fit", 0.0) + (time.perf_counter() - t1) * 1e3
