@@ -140,28 +140,35 @@ class DistanceGrid:
         self.shape = tuple(len(a) for a in axes)
         self.values = np.where(inside, -d, d).reshape(self.shape)
         self.grad = np.stack(np.gradient(self.values, step_m), -1)
-        self._flat_values, self._flat_grad = self.values.ravel(), self.grad.reshape(-1, 3)
-        self._corners = np.array([[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)], bool)
-        self._corner_offsets = (self._corners[:, 0] * self.shape[1] + self._corners[:, 1]) * \
-            self.shape[2] + self._corners[:, 2]
+        # value and gradient of each node side by side: a lookup gathers them at once
+        self._table = np.concatenate([self.values[..., None], self.grad], -1).reshape(-1, 4)
+        corners = np.array([[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)])
+        self._corners = corners.astype(bool)                          # (8, 3): far side of each axis
+        self._corner_offsets = (corners[:, 0] * self.shape[1] + corners[:, 1]) * self.shape[2] + corners[:, 2]
+        self._top = np.array(self.shape) - 1
 
     def lookup(self, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance (N,) and unit outward normal (N, 3) at points of the bone frame."""
         f = (local - self.origin) / self.step
         i0 = np.floor(f).astype(int)
-        top = np.array(self.shape) - 1
-        ok = np.flatnonzero(np.all((i0 >= 0) & (i0 < top), axis=1))
-        d = np.full(len(local), np.inf)
-        g = np.zeros((len(local), 3))
-        i0, w = i0[ok], f[ok] - i0[ok]
+        ok = ((i0 >= 0) & (i0 < self._top)).all(1)
+        every = ok.all()
+        if not every:
+            i0, f = i0[ok], f[ok]
+        w = f - i0
         # the 8 corners of each point's cell at once: flat indices and trilinear weights
         base = (i0[:, 0] * self.shape[1] + i0[:, 1]) * self.shape[2] + i0[:, 2]
-        idx = base[:, None] + self._corner_offsets
-        wx, wy, wz = (np.stack([1.0 - w[:, k], w[:, k]], 1) for k in range(3))   # (N, 2) each
-        wc = (wx[:, :, None, None] * wy[:, None, :, None] * wz[:, None, None, :]).reshape(-1, 8)
-        d[ok] = np.einsum("nc,nc->n", wc, self._flat_values[idx])
-        gk = np.einsum("nc,nck->nk", wc, self._flat_grad[idx])
-        g[ok] = gk / np.maximum(np.linalg.norm(gk, axis=1, keepdims=True), 1e-12)
+        vals = self._table[base[:, None] + self._corner_offsets]      # (N, 8, 4)
+        wc = np.where(self._corners[None, :, 0], w[:, None, 0], 1.0 - w[:, None, 0]) * \
+            np.where(self._corners[None, :, 1], w[:, None, 1], 1.0 - w[:, None, 1]) * \
+            np.where(self._corners[None, :, 2], w[:, None, 2], 1.0 - w[:, None, 2])
+        dg = np.einsum("nc,nck->nk", wc, vals)                        # (N, 4): distance, gradient
+        gk = dg[:, 1:] / np.maximum(np.sqrt(np.einsum("nk,nk->n", dg[:, 1:], dg[:, 1:])), 1e-12)[:, None]
+        if every:
+            return dg[:, 0], gk
+        d = np.full(len(local), np.inf)
+        g = np.zeros((len(local), 3))
+        d[ok], g[ok] = dg[:, 0], gk
         return d, g
 
 
@@ -176,8 +183,10 @@ def _grids(hand: str, spacing_m: float, step_m: float) -> tuple[DistanceGrid, ..
         if pc.bone == 0:
             out.append(DistanceGrid(pc, spacing_m, step_m, SkinDistance.grid_margin_m))
         elif pc.bone == FOREARM_BONE:
-            # the forearm only near the wrist: the hand's points reach no farther
-            out.append(DistanceGrid(pc, spacing_m, step_m, SkinDistance.grid_margin_m,
+            # the forearm only near the wrist: the hand's points reach no farther; a smooth
+            # cylinder, twice as coarse (a quarter of the start-up time it took at the palm's)
+            c = SkinDistance.forearm_coarsening
+            out.append(DistanceGrid(pc, c * spacing_m, c * step_m, SkinDistance.grid_margin_m,
                                     (w - SkinDistance.forearm_reach_m, w + SkinDistance.grid_margin_m)))
     return tuple(out)
 
@@ -204,6 +213,8 @@ class SkinDistance:
     #: the wrist (m, at scale 1; the grids are a scale-1 hand's, looked up at x / scale)
     grid_margin_m = 0.02
     forearm_reach_m = 0.22
+    #: the forearm's samples and grid are this many times coarser than the palm's
+    forearm_coarsening = 2
 
     def __init__(self, model: HandModel, spacing_m: float = 0.0015, step_m: float = 0.0025):
         self.model = model
@@ -229,10 +240,14 @@ class SkinDistance:
         """Signed distance (N, 15) of points to each phalanx surface, and the position t in
         [0, 1] of the nearest point along each axis (N, 15)."""
         a, ab = self.segments(kin)
-        ap = points[:, None, :] - a[None]                             # (N, 15, 3)
-        l2 = (self.seg_len ** 2)[None]
-        t = np.clip(np.einsum("nsk,sk->ns", ap, ab) / l2, 0.0, 1.0)
-        axis_d = np.linalg.norm(ap - t[..., None] * ab[None], axis=-1)
+        # |p - a - t ab|^2 = |p - a|^2 - 2 t (p - a).ab + t^2 |ab|^2, from two matrix products
+        # (a few (N, 15) arrays instead of (N, 15, 3) ones)
+        p_ab = points @ ab.T - np.einsum("sk,sk->s", a, ab)           # (p - a) . ab
+        l2 = self.seg_len ** 2
+        t = np.clip(p_ab / l2, 0.0, 1.0)
+        pa2 = np.einsum("nk,nk->n", points, points)[:, None] - 2.0 * (points @ a.T) + \
+            np.einsum("sk,sk->s", a, a)
+        axis_d = np.sqrt(np.maximum(pa2 - t * (2.0 * p_ab - t * l2), 0.0))
         return axis_d - (self.r0 + t * (self.r1 - self.r0)), t
 
     def rigid_distance(self, points: np.ndarray, kin: Kinematics):

@@ -220,8 +220,21 @@ class PoseRefiner:
     @staticmethod
     def _rows(W, V, bones, x, a):
         """Jacobian rows (N, N_PARAMS) of a . x for points ``x`` (N, 3) on ``bones`` (N,) and
-        fixed directions ``a`` (N, 3): a . (w x x + v) = w . (x x a) + v . a."""
-        return np.einsum("nk,njk->nj", np.cross(x, a), W[bones]) + np.einsum("nk,njk->nj", a, V[bones])
+        fixed directions ``a`` (N, 3): a . (w x x + v) = w . (x x a) + v . a, each row's
+        6-vector (x x a, a) times its bone's stacked (w, v) (6, N_PARAMS). (No BLAS product:
+        its threads would spin on the core the renderer needs.)"""
+        c = np.empty((len(x), 6))
+        c[:, 0] = x[:, 1] * a[:, 2] - x[:, 2] * a[:, 1]              # x x a, written out
+        c[:, 1] = x[:, 2] * a[:, 0] - x[:, 0] * a[:, 2]
+        c[:, 2] = x[:, 0] * a[:, 1] - x[:, 1] * a[:, 0]
+        c[:, 3:] = a
+        T = np.concatenate([W, V], axis=2).transpose(0, 2, 1)         # (N_BONES, 6, N_PARAMS)
+        return np.einsum("nk,nkj->nj", c, T[bones])
+
+    @staticmethod
+    def _stack(blocks) -> tuple:
+        """The blocks' bones, points, directions and residuals, each concatenated."""
+        return tuple(np.concatenate(part) for part in zip(*blocks))
 
     # ---- parameters
     def _step(self, pose: Pose, delta: np.ndarray) -> Pose:
@@ -333,11 +346,8 @@ class PoseRefiner:
         capped data distance, the share of skin off the hand, each point's distance."""
         kin = self.model.forward(pose)
         blocks, stats = self._blocks(pose, kin, frame, tips, tip_weight)
-        J = None
-        if jacobian:
-            W, V = self.twists(pose, kin)
-            J = np.vstack([self._rows(W, V, b, x, a) for b, x, a, _ in blocks])
-        r = np.concatenate([res for *_, res in blocks])
+        b, x, a, r = self._stack(blocks)
+        J = self._rows(*self.twists(pose, kin), b, x, a) if jacobian else None
         return r, J, stats
 
     # ---- the hand's shape (tracker.shape)
@@ -365,10 +375,9 @@ class PoseRefiner:
         change that would best explain this frame is -H^-1 g (tracker.shape sums them)."""
         kin = self.model.forward(pose)
         W, V = self.twists(pose, kin)
-        blocks, _ = self._blocks(pose, kin, frame, None)
-        Jp = np.vstack([self._rows(W, V, b, x, a) for b, x, a, _ in blocks])
-        Js = np.vstack([self._shape_rows(pose, kin, b, x, a) for b, x, a, _ in blocks])
-        r = np.concatenate([res for *_, res in blocks])
+        b, x, a, r = self._stack(self._blocks(pose, kin, frame, None)[0])
+        Jp = self._rows(W, V, b, x, a)
+        Js = self._shape_rows(pose, kin, b, x, a)
         App = Jp.T @ Jp + np.diag(self._prior_weights())
         X = np.linalg.solve(App, np.hstack([Jp.T @ Js, (Jp.T @ r)[:, None]]))
         H = Js.T @ Js - (Js.T @ Jp) @ X[:, :6]
