@@ -165,8 +165,8 @@ def print_tracker(res: dict) -> None:
         line("label-free fit %", rows, lambda r: f"{r['fit_pct']:.1f}")
         line("hand tracked %", rows, lambda r: f"{r['tracked_pct']:.1f}")
         line("frames per second", rows, lambda r: f"{r['fps']:.1f}")
-        for k in ("detect", "parse", "fingertips", "pose", "refine", "fit", "shape", "total"):
-            line(f"  {k} ms (median)", rows, lambda r, k=k: f"{r['ms'][k]:.1f}")
+        for k in ("clean", "detect", "parse", "fingertips", "pose", "refine", "fit", "shape", "total"):
+            line(f"  {k} ms (median)", rows, lambda r, k=k: f"{r['ms'].get(k, float('nan')):.1f}")
     print(f"  paper: about {PAPER_FPS:g} frames per second (C++, Intel i5 750)")
     if "real" in res:
         from .bench_real import print_real

@@ -351,7 +351,22 @@ class ShapeConfig:
 
 
 @dataclass(frozen=True)
+class CleanConfig:
+    """Readings dropped before detection (tracker.clean): those fewer than ``min_support`` of
+    whose 8 neighbours lie within max(min_tolerance_mm, slope x footprint) of them; 0 keeps
+    every reading. (Measured on the ToF camera model, 90 frames: single-finger 1.60 -> 1.19
+    deg, grasp 2.70 -> 2.07; two neighbours needed, or 6 mm, dropped real SR305 edge readings
+    and lost tips there.)"""
+
+    min_support: int = 1
+    min_tolerance_mm: float = 10.0
+    #: surfaces turned up to atan(slope) from the ray keep their readings (3: 72 deg)
+    slope: float = 3.0
+
+
+@dataclass(frozen=True)
 class TrackerConfig:
+    clean: CleanConfig = field(default_factory=CleanConfig)
     detect: DetectConfig = field(default_factory=DetectConfig)
     parse: ParseConfig = field(default_factory=ParseConfig)
     fingertips: FingertipConfig = field(default_factory=FingertipConfig)

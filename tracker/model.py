@@ -288,9 +288,16 @@ class Piece:
 
 # --------------------------------------------------------------------------- the model
 
+@lru_cache(maxsize=4)
+def _unit_sphere(subdivisions: int) -> np.ndarray:
+    """The unit icosphere's vertices (read-only: shared by every model built)."""
+    v = np.array(trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0).vertices)
+    v.flags.writeable = False
+    return v
+
+
 def _ellipsoid_points(center, radii, subdivisions: int = 2) -> np.ndarray:
-    s = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0).vertices
-    return np.asarray(center, float) + s * np.asarray(radii, float)
+    return np.asarray(center, float) + _unit_sphere(subdivisions) * np.asarray(radii, float)
 
 
 def _hull(points: np.ndarray) -> trimesh.Trimesh:

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from .camera import Intrinsics, project
+from .clean import drop_flying_pixels
 from .config import TrackerConfig
 from .detect import Detection, HandDetector
 from .fingertips import FingertipDetector, FingertipResult
@@ -178,10 +179,12 @@ class Tracker:
         s = self._step
         if s > 1:   # pixel (u', v') of the working image is the input's (s u', s v')
             depth_mm = depth_mm[::s, ::s][:self.K.height, :self.K.width]
+        t_start = time.perf_counter()
+        depth_mm = drop_flying_pixels(depth_mm, self.K.fx, self.config.clean)
+        timing = {"clean": (time.perf_counter() - t_start) * 1e3}
         frame = self.frame
         self.frame += 1
         t = frame / self.fps if t is None else float(t)
-        timing = {}
         t0 = time.perf_counter()
         det = self.detector.detect(depth_mm)
         timing["detect"] = (time.perf_counter() - t0) * 1e3
@@ -189,7 +192,7 @@ class Tracker:
             self._lost += 1
             if self._lost > self.config.lost_frames:
                 self._pose = self._previous = None
-            timing["total"] = (time.perf_counter() - t0) * 1e3
+            timing["total"] = (time.perf_counter() - t_start) * 1e3
             return HandState(frame=frame, t=t, hand_found=False, timing_ms=timing, detection=det,
                              shape=self.model.shape)
         self._lost = 0
@@ -237,7 +240,7 @@ class Tracker:
             state.fingertips_px = {f: (None if p is None else np.asarray(p, float) * s)
                                    for f, p in state.fingertips_px.items()}
         self._previous, self._pose = (None if init else self._pose), state.pose.copy()
-        timing["total"] = (time.perf_counter() - t0) * 1e3
+        timing["total"] = (time.perf_counter() - t_start) * 1e3
         state.timing_ms = timing
         return state
 

@@ -1,0 +1,75 @@
+"""Readings that belong to no surface, dropped before detection (tracker.clean)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tracker.clean import drop_flying_pixels, neighbour_support
+from tracker.config import CleanConfig
+from tracker.model import HandModel
+from tracker.noise import ToFNoise
+from tracker.render import Renderer
+from tracker.synth import BACKGROUND_MM, sequence_poses
+
+FX = 285.0
+
+
+def test_mixed_readings_at_a_plate_edge_go_and_both_surfaces_stay():
+    rng = np.random.default_rng(0)
+    d = np.full((120, 160), 1200.0, np.float32)            # a wall at 1.2 m
+    d[40:80, 50:110] = 600.0                                 # a plate at 0.6 m in front of it
+    d[20:25, 10:15] = 0.0                                    # a hole in the wall
+    ring = np.zeros(d.shape, bool)                           # the plate's outermost pixels
+    ring[39:81, 49:111] = True
+    ring[40:80, 50:110] = False
+    d[ring] = rng.uniform(650.0, 1150.0, ring.sum())         # mix the two: flying readings
+    out = drop_flying_pixels(d, FX)
+    assert np.mean(out[ring] == 0) > 0.9
+    keep = ~ring & (d > 0)
+    assert np.array_equal(out[keep], d[keep])                # plate, wall, hole as they were
+    assert (out[20:25, 10:15] == 0).all()
+
+
+def test_a_steep_surface_keeps_its_readings_and_scattered_ones_go():
+    # a surface turned 70 deg from the ray, in any direction of the image: its depth steps by
+    # 2.7 footprints a pixel, under the tolerance's slope of 3 footprints
+    v, u = np.mgrid[0:100, 0:100].astype(np.float32)
+    for a in np.radians([0.0, 30.0, 45.0, 80.0]):
+        x = np.cos(a) * (u - 50.0) + np.sin(a) * (v - 50.0)
+        d = 700.0 * (1.0 + np.tan(np.radians(70.0)) * x / FX)
+        assert np.array_equal(drop_flying_pixels(d, FX, CleanConfig(min_support=3)), d)
+    # readings on no surface (each anywhere within 40 cm): a neighbour agrees by chance with
+    # p ~ 2 x 10 / 400, so with one needed 0.95^8 = 66 % of them go, with two 94 %
+    d = np.random.default_rng(2).uniform(500.0, 900.0, (100, 100)).astype(np.float32)
+    assert np.mean(drop_flying_pixels(d, FX, CleanConfig(min_support=1)) == 0) > 0.6
+    assert np.mean(drop_flying_pixels(d, FX, CleanConfig(min_support=2)) == 0) > 0.9
+
+
+def test_support_counts_the_agreeing_neighbours():
+    d = np.array([[500, 500, 0], [500, 505, 600], [530, 500, 500]], np.float32)
+    s = neighbour_support(d, 6.0)
+    assert s[1, 1] == 5            # all but the hole, the 600 and the 530
+    assert s[1, 2] == 0 and s[0, 0] == 3
+
+
+def test_min_support_zero_keeps_everything():
+    d = np.random.default_rng(1).uniform(300, 2000, (30, 40)).astype(np.float32)
+    assert drop_flying_pixels(d, FX, CleanConfig(min_support=0)) is d
+
+
+def test_tof_flying_pixels_around_a_hand_mostly_go():
+    # the ToF noise model's mixed readings beside the fingers go; the hand's own stay
+    sensor = ToFNoise()
+    K = sensor.camera
+    with Renderer(K, HandModel(), background_mm=BACKGROUND_MM) as r:
+        clean = r.render(sequence_poses("abduction")[10], with_points=False).depth_mm
+    noisy = sensor.apply(clean, np.random.default_rng(0))
+    out = drop_flying_pixels(noisy, K.fx)
+    hand = (clean > 0) & (clean < BACKGROUND_MM - 100)
+    read = noisy > 0
+    off = read & (np.abs(noisy - clean) > 15.0)              # far from the clean surface
+    on = read & hand & ~off
+    assert off.sum() > 200
+    assert np.mean(out[off] == 0) > 0.6                      # most flying readings dropped
+    assert np.mean(out[on] > 0) > 0.99                       # the hand's readings kept
