@@ -53,9 +53,12 @@ class GestureConfig:
     #: a fingertip closer than this to another finger (its tip or last two joints) may be
     #: that finger's, mislabelled: no note
     min_tip_separation_m: float = 0.018
-    #: a palm moving or turning faster than this is a tracking failure: no notes for a while
+    #: a palm moving faster than this is a tracking failure, and one turning faster than this
+    #: drags the fingers' tracking (the model lags the turn and folds a finger to explain it:
+    #: three false notes in the gesture benchmark's fast turns at scale 1.15): no notes for a
+    #: while. The tracked palm of a still hand turns at up to about 75 deg/s
     max_palm_speed_mps: float = 1.0
-    max_palm_turn_dps: float = 500.0
+    max_palm_turn_dps: float = 100.0
     palm_holdoff_s: float = 0.3
     #: after a note the finger re-arms once it has come back this share of its flexion ...
     rearm_fraction: float = 0.5

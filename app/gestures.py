@@ -182,8 +182,9 @@ class GestureRecognizer:
     - a fingertip within ``min_tip_separation_m`` of another finger (its detected tip, or the
       fitted model's last joints and tip) may be that finger's, mislabelled (a curled finger's
       knuckle often is): it plays nothing;
-    - a palm that jumps faster than ``max_palm_speed_mps`` (or turns faster than
-      ``max_palm_turn_dps``) is a tracking failure: no notes for ``palm_holdoff_s``.
+    - a palm that jumps faster than ``max_palm_speed_mps`` is a tracking failure, and one that
+      turns faster than ``max_palm_turn_dps`` drags the fingers' tracking along: no notes for
+      ``palm_holdoff_s``.
 
     Examples
     --------

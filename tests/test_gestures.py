@@ -63,6 +63,17 @@ def test_moving_hand_fires_nothing():
     assert play(perf, states=states) == []
 
 
+def test_a_fast_turn_of_the_hand_holds_notes_and_a_slow_one_does_not():
+    # a tracker lags a fast turn of the whole hand, and folds fingers to explain it: while the
+    # palm turns faster than max_palm_turn_dps (here 40 deg out in 0.3 s, peak 250 deg/s) no
+    # note plays, even of a real flexion; a slow turn (peak 75 deg/s) lets it play
+    flex = FlexEvent(1.25, "ring", 0.55, 0.15)
+    fast = Performance([flex], duration=2.5, moves=[HandMove(1.0, 0.6, turn_deg=(0, 0, 40))])
+    slow = Performance([flex], duration=3.5, moves=[HandMove(0.5, 2.0, turn_deg=(0, 0, 40))])
+    assert play(fast) == []
+    assert [n.finger for n in play(slow)] == ["ring"]
+
+
 def test_slow_flexions_fire_nothing():
     events = [FlexEvent(0.3 + 2.4 * i, f, 0.6, 1.1, hold=0.2, release=1.0, fires=False)
               for i, f in enumerate(FINGERS)]
