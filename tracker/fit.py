@@ -138,10 +138,13 @@ class DistanceGrid:
         d, i = self.tree.query(G, workers=-1)
         inside = np.einsum("ij,ij->i", G - x[i], n[i]) < 0
         self.shape = tuple(len(a) for a in axes)
-        self.values = np.where(inside, -d, d).reshape(self.shape)
-        self.grad = np.stack(np.gradient(self.values, step_m), -1)
-        # value and gradient of each node side by side: a lookup gathers them at once
-        self._table = np.concatenate([self.values[..., None], self.grad], -1).reshape(-1, 4)
+        values = np.where(inside, -d, d).reshape(self.shape)
+        # value and gradient of each node side by side, so that a lookup gathers them at once;
+        # ``values`` and ``grad`` are views of that table
+        self._table = np.concatenate([values[..., None], np.stack(np.gradient(values, step_m), -1)],
+                                     -1).reshape(-1, 4)
+        self.values = self._table[:, 0].reshape(self.shape)
+        self.grad = self._table[:, 1:].reshape(*self.shape, 3)
         corners = np.array([[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)])
         self._corners = corners.astype(bool)                          # (8, 3): far side of each axis
         self._corner_offsets = (corners[:, 0] * self.shape[1] + corners[:, 1]) * self.shape[2] + corners[:, 2]
