@@ -24,6 +24,11 @@ if "PYOPENGL_PLATFORM" not in os.environ:
     # Must be decided before OpenGL is first imported; OSMesa only when EGL is missing.
     no_egl = ctypes.util.find_library("EGL") is None
     os.environ["PYOPENGL_PLATFORM"] = "osmesa" if no_egl and ctypes.util.find_library("OSMesa") else "egl"
+# Mesa's software rasterizer (llvmpipe) hands each draw to a thread per core by default; the
+# tracker's renders are small windows and the hand-off costs more than it saves (measured on 2
+# cores: the whole tracking loop 35 -> 27 ms a frame, every stage faster, pictures identical).
+# Read when Mesa loads, so it is set here; a user's own setting wins.
+os.environ.setdefault("LP_NUM_THREADS", "0")
 if "OpenGL" not in sys.modules:
     import OpenGL
 
