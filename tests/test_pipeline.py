@@ -10,7 +10,7 @@ import pytest
 from tracker.camera import Intrinsics, project
 from tracker.evaluate import evaluate, read_track
 from tracker.io import RecordingReader
-from tracker.model import ANGLE_NAMES, FINGERS, HandModel, HandShape, Pose, euler_to_matrix
+from tracker.model import ANGLE_NAMES, FINGER_ANGLE_INDEX, FINGERS, HandModel, HandShape, Pose, euler_to_matrix
 from tracker.pipeline import Tracker
 from tracker.chains import FingerChains
 from tracker.pose import PoseEstimator, palm_normal, palm_plane_inliers, rotation_from_vectors
@@ -192,6 +192,38 @@ def test_restarts_when_the_hand_comes_back():
     assert back[0][0].hand_found and back[0][0].initialized
     assert back[0][2] < 0.012 and max(t for _, _, t in back[1:]) < 0.005
     assert max(e for _, e, _ in back[1:]) < 3.0
+
+
+def _turn_and_back(turn_deg, seconds=0.7, fps=30.0):
+    """Two seconds of the open hand, turned by ``turn_deg`` (rx, ry, rz) and back in ``seconds``
+    (minimum jerk: the peak speed is 1.9 times the mean, 160 deg/s for 30 deg in 0.7 s)."""
+    p0 = sequence_poses("single-finger")[0]
+    s = np.clip((np.arange(int(2 * fps)) / fps - 0.6) / (seconds / 2), 0.0, 2.0)
+    x = np.where(s < 1, s, 2 - s)
+    out = []
+    for e in 10 * x ** 3 - 15 * x ** 4 + 6 * x ** 5:
+        p = p0.copy()
+        p.rotation = p0.rotation + np.radians(np.asarray(turn_deg, float)) * e
+        out.append(p)
+    return out
+
+
+@pytest.mark.parametrize("scale,turn,bound", [(1.15, (0, 0, 30), 40.0), (0.85, (20, 0, 0), 18.0)])
+def test_a_fast_turn_of_the_hand_does_not_fold_its_fingers(scale, turn, bound):
+    """A whole-hand turn at up to 160 deg/s leaves the paper stages' rotation behind; the
+    refinement then explained the turned hand by folding fingers. The motion's predicted
+    rotation is refined beside the stages' when they disagree, and the better fit kept.
+    Measured, worst finger angle error over the turn: scale 1.15 rz 21.7 deg (110 without the
+    check), scale 0.85 rx 9.8 deg (25.4 without)."""
+    poses = _turn_and_back(turn)
+    rng = np.random.default_rng(1)
+    errs = []
+    with Renderer(K, HandModel(HandShape(scale=scale)), background_mm=BACKGROUND_MM) as scene, \
+            Tracker(K) as tr:
+        for p in poses:
+            s = tr.update(KinectNoise().apply(scene.render(p, with_points=False).depth_mm, rng))
+            errs.append(np.degrees(np.abs(s.pose.angles - p.angles))[FINGER_ANGLE_INDEX].max())
+    assert max(errs[20:]) < bound, np.round(errs, 1)
 
 
 def test_wrong_frame_size_is_a_clear_error():

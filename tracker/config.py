@@ -381,6 +381,11 @@ class TrackerConfig:
     #: rz of a tracked frame from the forearm's direction (False: the last pose's, the wrist
     #: then bends in the refinement, the forearm only pulling through the wrist's prior)
     forearm_rz: bool = True
+    #: when the stages' global rotation and the motion's prediction differ by more than this
+    #: (degrees), both are refined and the better fit kept (None: the stages' alone). A
+    #: fast turn of the hand leaves the stages behind; the refinement then bends the wrist
+    #: and folds fingers to explain it
+    turn_check_deg: float | None = 4.0
     #: the tracker's own hand: the detected object within this of the palm centre (m, scale 1)
     hand_reach_m: float = 0.2
     #: the tracker's per-frame fit measures this many of the hand's points

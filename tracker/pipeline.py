@@ -228,7 +228,7 @@ class Tracker:
                 self.detector.accept(det)
         else:
             state = self._track(det, predicted, timing, depth_mm)
-            _, data = self._close_loop(state, det, depth_mm, timing, start=False)
+            _, data = self._close_loop(state, det, depth_mm, timing, start=False, predicted=predicted)
         self._bad = 0 if state.fit.ok else self._bad + 1
         t_shape = time.perf_counter()
         if data is not None:
@@ -292,7 +292,7 @@ class Tracker:
         return out
 
     def _close_loop(self, state: HandState, det: Detection, depth_mm: np.ndarray, timing: dict,
-                    start: bool, named: bool = False):
+                    start: bool, named: bool = False, predicted: Pose | None = None):
         """Refine ``state.pose`` against the frame (after candidate starts when ``start``) and
         measure its fit; updates ``state`` in place and returns the refinement's result and
         the frame's data (None, None without a refinement). ``named``: the tips are an open
@@ -336,6 +336,14 @@ class Tracker:
                 # the detected tips pull lightly: on the synthetic sequences a stronger pull
                 # made the pose worse (their visible-surface offsets are not exact)
                 res = self.refiner.refine(pose, data, tips=tips, tip_weight=cfg.refine.tracked_tip_weight)
+                if predicted is not None and cfg.turn_check_deg is not None and \
+                        _turn_deg(pose.rotation, predicted.rotation) > cfg.turn_check_deg:
+                    other = pose.copy()
+                    other.rotation = predicted.rotation.copy()
+                    r2 = self.refiner.refine(other, data, tips=tips,
+                                             tip_weight=cfg.refine.tracked_tip_weight)
+                    if self.refiner.score(r2) < self.refiner.score(res):
+                        res = r2
             state.pose, distances = res.pose, res.distances
             kin = self.model.forward(state.pose)
             state.model_fingertips = {f: kin.fingertips[i] for i, f in enumerate(FINGERS)}
@@ -435,3 +443,9 @@ class Tracker:
         if not state.hand_found:
             return {f: None for f in FINGERS}
         return {f: project(np.asarray(p)[None], self.K_input)[0] for f, p in state.model_fingertips.items()}
+
+
+def _turn_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """The angle (degrees) of the turn between the Euler rotations ``a`` and ``b``."""
+    R = euler_to_matrix(*a) @ euler_to_matrix(*b).T
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
