@@ -226,6 +226,32 @@ def test_a_fast_turn_of_the_hand_does_not_fold_its_fingers(scale, turn, bound):
     assert max(errs[20:]) < bound, np.round(errs, 1)
 
 
+def test_a_tilted_palm_is_tracked_without_restarts():
+    """The forearm's image direction is not rz: a palm tilted by up to 40 deg turns it by 50 to
+    65 deg from rz, and comparing the two took 17 of the first 21 frames of this cell for cuts
+    in the video (each a start, 60 to 200 ms). The test now compares it with the direction of
+    the last pose's model forearm, projected: measured on these 40 frames, 1 start, and the
+    detected forearm's turn from the true pose's 5.4 deg (median; 1.1 over 150 frames), 17 deg
+    at most, where the old comparison's median was 31 deg."""
+    from tracker.bench_variation import Cell
+
+    cell = Cell("abduction", "tilt")
+    poses = cell.poses(40)
+    rng = np.random.default_rng(1)
+    starts, turns, naive = 0, [], []
+    with Renderer(K, HandModel(cell.shape), background_mm=BACKGROUND_MM) as scene, Tracker(K) as tr:
+        for i, p in enumerate(poses):
+            s = tr.update(KinectNoise().apply(scene.render(p, with_points=False).depth_mm, rng), t=i / 30)
+            starts += s.initialized
+            turn = tr.estimator.forearm_turn(s.detection, p)
+            if turn is not None:
+                turns.append(abs(np.degrees(turn)))
+                naive.append(abs(np.degrees(np.angle(np.exp(1j * (tr._forearm_rz(s.detection) - p.rotation[2]))))))
+    assert starts <= 2, starts
+    assert len(turns) > 30 and np.median(turns) < 10.0 and max(turns) < 25.0, np.round(turns, 1)
+    assert np.median(naive) > 25.0, np.round(naive, 1)      # what the old test compared
+
+
 def test_wrong_frame_size_is_a_clear_error():
     with Tracker(K) as tr, pytest.raises(ValueError, match="320 x 240"):
         tr.update(np.zeros((100, 100)))

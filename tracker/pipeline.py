@@ -344,6 +344,19 @@ class Tracker:
                                              tip_weight=cfg.refine.tracked_tip_weight)
                     if self.refiner.score(r2) < self.refiner.score(res):
                         res = r2
+                n = cfg.refine.tracked_search_points
+                if n:
+                    # the paper stages fold a finger they cannot see well (on a tilted palm, or
+                    # a bent wrist), anew on every frame, and a few iterations do not unfold
+                    # it: each finger is tried on the start's grid of flexions (on fewer points)
+                    # and the whole refined again when that explains the frame better
+                    light = replace(data, dense=data.points[::max(1, -(-len(data.points) // n))])
+                    searched = self.refiner.finger_search(res.pose, light)
+                    if not np.array_equal(searched.angles, res.pose.angles):
+                        r3 = self.refiner.refine(searched, data, tips=tips,
+                                                 tip_weight=cfg.refine.tracked_tip_weight)
+                        if self.refiner.score(r3) < self.refiner.score(res):
+                            res = r3
             state.pose, distances = res.pose, res.distances
             kin = self.model.forward(state.pose)
             state.model_fingertips = {f: kin.fingertips[i] for i, f in enumerate(FINGERS)}
@@ -421,10 +434,8 @@ class Tracker:
         cfg = self.config
         if np.linalg.norm(det.palm_center - ref.palm_center) > cfg.restart_jump_m:
             return True
-        rz = self._forearm_rz(det)
-        if rz is None:
-            return False
-        return abs(np.angle(np.exp(1j * (rz - ref.rotation[2])))) > np.radians(cfg.restart_turn_deg)
+        turn = self.estimator.forearm_turn(det, ref)
+        return turn is not None and abs(turn) > np.radians(cfg.restart_turn_deg)
 
     def _predicted(self) -> Pose:
         """The reference for this frame: the last pose, moved on by a damped share of its change

@@ -427,6 +427,29 @@ class PoseEstimator:
                                *np.radians(lim[2])))
         return rz
 
+    def forearm_turn(self, det, pose: Pose, min_share: float = 0.35) -> float | None:
+        """The angle (rad, wrapped to +-pi) from the image direction of ``pose``'s model forearm
+        (tilted, and bent at the wrist, as the pose says) to the detected forearm's.
+
+        None without a detected forearm, or when the model's forearm is seen so nearly
+        end-on that its image is under ``min_share`` of its length (its direction is then
+        noise). The image angle of the forearm is not rz: a palm tilted by 40 deg turns it by
+        50 to 65 deg from rz, which a comparison with rz takes for a cut in the video.
+        """
+        if det.forearm_dir is None:
+            return None
+        fa = self.model.table.raw["forearm"]
+        axis = np.array([fa["start"], fa["end"]], float) * self.model.shape.scale
+        B = self.model.forward(pose).bones[FOREARM_BONE]
+        ends = (axis * self._mirror) @ B[:3, :3].T + B[:3, 3]
+        pa, pb = project(ends, self.K)
+        d = pa - pb                                            # forearm -> palm, in the image
+        depth = -ends[:, 2].mean()
+        if depth <= 0 or np.linalg.norm(d) < min_share * self.K.fx * np.linalg.norm(axis[1] - axis[0]) / depth:
+            return None
+        du, dv = -forearm_axis(det)
+        return float(np.angle(np.exp(1j * (np.arctan2(-du, -dv) - np.arctan2(-d[0], -d[1])))))
+
     def refine_palm(self, pose: Pose, palm_points: np.ndarray) -> Pose:
         """Beyond the paper: point-to-plane ICP of the model palm (and wrist) onto the palm points.
 

@@ -425,7 +425,8 @@ class PoseRefiner:
         r1 = self.skin.r1.reshape(5, 1, 3)
         ap = p[:, None, None, None, :] - a[None]                      # (N, 5, B, 3, 3)
         t = np.clip(np.einsum("nfbsk,fbsk->nfbs", ap, ab) / (seg[..., 0] ** 2), 0.0, 1.0)
-        dist = np.linalg.norm(ap - t[..., None] * ab[None], axis=-1) - (r0 + t * (r1 - r0))
+        q = ap - t[..., None] * ab[None]
+        dist = np.sqrt(np.einsum("nfbsk,nfbsk->nfbs", q, q)) - (r0 + t * (r1 - r0))
         d_cand = np.abs(dist).min(-1)                                 # (N, 5, B)
         data = np.minimum(np.minimum(d_cand, others[:, :, None]), cap).mean(0) / cfg.score_scales[0]
         # the candidate fingers' axis points off the hand, or in front of what is seen there
