@@ -164,6 +164,10 @@ def main(argv: list[str] | None = None) -> int:
     signals = _Signals()
     try:
         return _run(args, signals)
+    except ModuleNotFoundError as e:
+        from tracker.__main__ import missing_package
+
+        return missing_package(PROG, e) + 1    # 2, the app's error status
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 128 + (signals.received or signal.SIGINT)

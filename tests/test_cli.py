@@ -62,3 +62,18 @@ def test_demo(tmp_path):
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "abduction-kinect.png").is_file()
     assert run("demo", "--sequence", "abduction", "--out", tmp_path, timeout=300).returncode == 0
+
+
+@pytest.mark.parametrize("module,args,status", [
+    ("tracker", ["track", "some/rec", "--out", "t.jsonl"], 1),
+    ("app", ["--source", "synthetic"], 2),
+])
+def test_a_missing_package_is_one_line_naming_it_and_the_set_up(module, args, status):
+    # run outside the set-up's .venv, an import fails: one line names the package and the
+    # set-up, not a traceback from deep inside (cv2 is blocked as a missing package is)
+    code = (f"import sys; sys.modules['cv2'] = None; from {module}.__main__ import main; "
+            f"sys.exit(main({args!r}))")
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
+    one_line_error(res, "'cv2' is not installed", "./run.sh")
+    assert res.returncode == status

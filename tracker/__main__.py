@@ -379,9 +379,19 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def missing_package(prog: str, e: ModuleNotFoundError) -> int:
+    """One line for a Python package that is not installed (run outside the set-up's .venv)."""
+    print(f"{prog}: error: the Python package {e.name!r} is not installed; ./run.sh or ./test.sh "
+          "sets everything up in .venv (then use .venv/bin/python)", file=sys.stderr)
+    return 1
+
+
 def main(argv: list[str] | None = None) -> int:
-    from .io import RecordingError
-    from .render import RenderError
+    try:
+        from .io import RecordingError
+        from .render import RenderError
+    except ModuleNotFoundError as e:
+        return missing_package("python -m tracker", e)
 
     args = build_parser().parse_args(argv)
     try:
@@ -389,6 +399,8 @@ def main(argv: list[str] | None = None) -> int:
     except (RecordingError, RenderError, *CLI_ERRORS) as e:
         print(f"python -m tracker {args.command}: error: {e}", file=sys.stderr)
         return 1
+    except ModuleNotFoundError as e:
+        return missing_package(f"python -m tracker {args.command}", e)
     except KeyboardInterrupt:
         print(f"python -m tracker {args.command}: interrupted", file=sys.stderr)
         return 130
