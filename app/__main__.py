@@ -165,9 +165,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return _run(args, signals)
     except ModuleNotFoundError as e:
-        from tracker.__main__ import missing_package
+        from tracker.__main__ import report_missing_package
 
-        return missing_package(PROG, e) + 1    # 2, the app's error status
+        report_missing_package(PROG, e)
+        return 2
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 128 + (signals.received or signal.SIGINT)

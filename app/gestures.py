@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from tracker.model import FINGERS, HandModel, Pose, euler_to_matrix
+from tracker.model import FINGERS, HandModel, Pose, euler_to_matrix, rotation_angle
 
 from .config import GestureConfig
 
@@ -264,8 +264,7 @@ class GestureRecognizer:
             return False
         dt = obs.t - prev.t
         speed = np.linalg.norm(obs.palm_center - prev.palm_center) / dt
-        cos = np.clip((np.trace(prev.rotation.T @ obs.rotation) - 1) / 2, -1.0, 1.0)
-        turn = np.degrees(np.arccos(cos)) / dt
+        turn = np.degrees(rotation_angle(prev.rotation.T @ obs.rotation)) / dt
         return bool(speed > self.config.max_palm_speed_mps or turn > self.config.max_palm_turn_dps)
 
     def _window(self, f: _Finger, t: float):

@@ -379,11 +379,11 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def missing_package(prog: str, e: ModuleNotFoundError) -> int:
-    """One line for a Python package that is not installed (run outside the set-up's .venv)."""
+def report_missing_package(prog: str, e: ModuleNotFoundError) -> None:
+    """One line on stderr for a Python package that is not installed (run outside the
+    set-up's .venv)."""
     print(f"{prog}: error: the Python package {e.name!r} is not installed; ./run.sh or ./test.sh "
           "sets everything up in .venv (then use .venv/bin/python)", file=sys.stderr)
-    return 1
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -391,7 +391,8 @@ def main(argv: list[str] | None = None) -> int:
         from .io import RecordingError
         from .render import RenderError
     except ModuleNotFoundError as e:
-        return missing_package("python -m tracker", e)
+        report_missing_package("python -m tracker", e)
+        return 1
 
     args = build_parser().parse_args(argv)
     try:
@@ -400,7 +401,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"python -m tracker {args.command}: error: {e}", file=sys.stderr)
         return 1
     except ModuleNotFoundError as e:
-        return missing_package(f"python -m tracker {args.command}", e)
+        report_missing_package(f"python -m tracker {args.command}", e)
+        return 1
     except KeyboardInterrupt:
         print(f"python -m tracker {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -122,6 +122,11 @@ def matrix_to_euler(R: np.ndarray) -> np.ndarray:
     return np.array([rx, ry, rz])
 
 
+def rotation_angle(R: np.ndarray) -> float:
+    """The angle (radians, 0 to pi) of the rotation matrix ``R``."""
+    return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+
+
 def _frame(y: np.ndarray, z_hint: np.ndarray) -> np.ndarray:
     """Rotation whose columns are (x, y, z) with y along ``y`` and z as close to ``z_hint``."""
     y = np.asarray(y, float) / np.linalg.norm(y)

@@ -25,7 +25,7 @@ from .camera import Intrinsics, backproject, project
 from .config import ParseConfig
 from .detect import Detection
 from .graph import point_graph
-from .model import LABELS, HandModel, Pose, euler_to_matrix, matrix_to_euler
+from .model import LABELS, HandModel, Pose, euler_to_matrix, matrix_to_euler, rotation_angle
 from .render import Renderer, Rendering, render_window
 
 MODES = ("paper", "no-df", "ours")
@@ -106,7 +106,7 @@ def icp(src: np.ndarray, tree: cKDTree, dst: np.ndarray, iterations: int, max_pa
             break
         dR, dt = kabsch(moved[ok], dst[idx[ok]])
         R, t = dR @ R, dR @ t + dt
-        if np.linalg.norm(dt) < 1e-4 and np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)) < 1e-3:
+        if np.linalg.norm(dt) < 1e-4 and rotation_angle(dR) < 1e-3:
             break
     return R, t
 

@@ -23,7 +23,8 @@ from .detect import Detection, HandDetector
 from .fingertips import FingertipDetector, FingertipResult
 from .fit import Fit, FitMeasure, HandPoints, region_points
 from .hypotheses import start_poses
-from .model import ANGLE_NAMES, FINGERS, HandModel, HandShape, Pose, euler_to_matrix, matrix_to_euler
+from .model import (ANGLE_NAMES, FINGERS, HandModel, HandShape, Pose, euler_to_matrix, matrix_to_euler,
+                    rotation_angle)
 from .open_hand import open_hand_fingertips, open_hand_pose
 from .parse import HandParser
 from .pose import PoseEstimator
@@ -333,30 +334,7 @@ class Tracker:
                     alone = np.array([state.fitted.get(f) == "predicted" for f in FINGERS])
                     pose = pose.copy()
                     pose.angles = ch.angles_of(np.where(alone[:, None], last, free), pose.angles)
-                # the detected tips pull lightly: on the synthetic sequences a stronger pull
-                # made the pose worse (their visible-surface offsets are not exact)
-                res = self.refiner.refine(pose, data, tips=tips, tip_weight=cfg.refine.tracked_tip_weight)
-                if predicted is not None and cfg.turn_check_deg is not None and \
-                        _turn_deg(pose.rotation, predicted.rotation) > cfg.turn_check_deg:
-                    other = pose.copy()
-                    other.rotation = predicted.rotation.copy()
-                    r2 = self.refiner.refine(other, data, tips=tips,
-                                             tip_weight=cfg.refine.tracked_tip_weight)
-                    if self.refiner.score(r2) < self.refiner.score(res):
-                        res = r2
-                n = cfg.refine.tracked_search_points
-                if n:
-                    # the paper stages fold a finger they cannot see well (on a tilted palm, or
-                    # a bent wrist), anew on every frame, and a few iterations do not unfold
-                    # it: each finger is tried on the start's grid of flexions (on fewer points)
-                    # and the whole refined again when that explains the frame better
-                    light = replace(data, dense=data.points[::max(1, -(-len(data.points) // n))])
-                    searched = self.refiner.finger_search(res.pose, light)
-                    if not np.array_equal(searched.angles, res.pose.angles):
-                        r3 = self.refiner.refine(searched, data, tips=tips,
-                                                 tip_weight=cfg.refine.tracked_tip_weight)
-                        if self.refiner.score(r3) < self.refiner.score(res):
-                            res = r3
+                res = self._refine_tracked(pose, data, tips, predicted)
             state.pose, distances = res.pose, res.distances
             kin = self.model.forward(state.pose)
             state.model_fingertips = {f: kin.fingertips[i] for i, f in enumerate(FINGERS)}
@@ -368,6 +346,38 @@ class Tracker:
         timing["refine"] = timing.get("refine", 0.0) + (t1 - t0) * 1e3
         timing["fit"] = timing.get("fit", 0.0) + (time.perf_counter() - t1) * 1e3
         return res, data
+
+    def _refine_tracked(self, pose: Pose, data: FrameData, tips: dict, predicted: Pose | None):
+        """The refinement of a tracked frame from the stages' ``pose``, with the two other
+        starts it tries when they may do better; the best-scored result."""
+        cfg = self.config
+
+        def refined(start: Pose):
+            # the detected tips pull lightly: on the synthetic sequences a stronger pull made
+            # the pose worse (their visible-surface offsets are not exact)
+            return self.refiner.refine(start, data, tips=tips, tip_weight=cfg.refine.tracked_tip_weight)
+
+        def better(res, start: Pose):
+            other = refined(start)
+            return other if self.refiner.score(other) < self.refiner.score(res) else res
+
+        res = refined(pose)
+        # a fast turn leaves the stages behind: the motion's predicted rotation is tried too
+        if predicted is not None and cfg.turn_check_deg is not None and np.degrees(rotation_angle(
+                euler_to_matrix(*pose.rotation) @ euler_to_matrix(*predicted.rotation).T)) > cfg.turn_check_deg:
+            turned = pose.copy()
+            turned.rotation = predicted.rotation.copy()
+            res = better(res, turned)
+        n = cfg.refine.tracked_search_points
+        if n:
+            # the paper stages fold a finger they cannot see well (on a tilted palm, or a bent
+            # wrist), anew on every frame, and a few iterations do not unfold it: each finger
+            # is tried on the start's grid of flexions (on fewer points)
+            light = replace(data, dense=data.points[::max(1, -(-len(data.points) // n))])
+            searched = self.refiner.finger_search(res.pose, light)
+            if not np.array_equal(searched.angles, res.pose.angles):
+                res = better(res, searched)
+        return res
 
     def _calibrate(self, state: HandState, data: FrameData) -> None:
         """Sum this frame into the shape's estimate when it shows the open hand well; step
@@ -454,9 +464,3 @@ class Tracker:
         if not state.hand_found:
             return {f: None for f in FINGERS}
         return {f: project(np.asarray(p)[None], self.K_input)[0] for f, p in state.model_fingertips.items()}
-
-
-def _turn_deg(a: np.ndarray, b: np.ndarray) -> float:
-    """The angle (degrees) of the turn between the Euler rotations ``a`` and ``b``."""
-    R = euler_to_matrix(*a) @ euler_to_matrix(*b).T
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))

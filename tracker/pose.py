@@ -412,11 +412,7 @@ class PoseEstimator:
         direction; the forearm bent at the wrist as the angles ``wrist`` say (a pose's local
         angles; None: straight), so a bent wrist's forearm does not turn the palm."""
         lim = self.limits_deg
-        fa = self.model.table.raw["forearm"]
-        axis = np.array([fa["start"], fa["end"]], float) * self.model.shape.scale
-        if wrist is not None:     # the forearm bone's transform in the hand frame
-            B = self.model.forward(Pose(np.zeros(3), np.zeros(3), wrist)).bones[FOREARM_BONE]
-            axis = (axis * self._mirror) @ B[:3, :3].T + B[:3, 3]
+        axis = self._forearm_ends(wrist)
         du, dv = -forearm_axis(det)                            # forearm -> palm, in the image
         a_obs = np.arctan2(-du, -dv)
         for _ in range(iterations):
@@ -426,6 +422,16 @@ class PoseEstimator:
             rz = float(np.clip(np.angle(np.exp(1j * (rz + a_obs - np.arctan2(-d[0], -d[1])))),
                                *np.radians(lim[2])))
         return rz
+
+    def _forearm_ends(self, wrist: np.ndarray | None) -> np.ndarray:
+        """The two ends (2, 3) of the model forearm's axis in the hand frame, bent at the wrist
+        as the local angles ``wrist`` say (None: straight)."""
+        fa = self.model.table.raw["forearm"]
+        axis = np.array([fa["start"], fa["end"]], float) * self.model.shape.scale
+        if wrist is not None:     # the forearm bone's transform in the hand frame
+            B = self.model.forward(Pose(np.zeros(3), np.zeros(3), wrist)).bones[FOREARM_BONE]
+            axis = (axis * self._mirror) @ B[:3, :3].T + B[:3, 3]
+        return axis
 
     def forearm_turn(self, det, pose: Pose, min_share: float = 0.35) -> float | None:
         """The angle (rad, wrapped to +-pi) from the image direction of ``pose``'s model forearm
@@ -438,14 +444,11 @@ class PoseEstimator:
         """
         if det.forearm_dir is None:
             return None
-        fa = self.model.table.raw["forearm"]
-        axis = np.array([fa["start"], fa["end"]], float) * self.model.shape.scale
-        B = self.model.forward(pose).bones[FOREARM_BONE]
-        ends = (axis * self._mirror) @ B[:3, :3].T + B[:3, 3]
+        ends = self._forearm_ends(pose.angles) @ euler_to_matrix(*pose.rotation).T + pose.palm_center
         pa, pb = project(ends, self.K)
         d = pa - pb                                            # forearm -> palm, in the image
         depth = -ends[:, 2].mean()
-        if depth <= 0 or np.linalg.norm(d) < min_share * self.K.fx * np.linalg.norm(axis[1] - axis[0]) / depth:
+        if depth <= 0 or np.linalg.norm(d) < min_share * self.K.fx * np.linalg.norm(ends[1] - ends[0]) / depth:
             return None
         du, dv = -forearm_axis(det)
         return float(np.angle(np.exp(1j * (np.arctan2(-du, -dv) - np.arctan2(-d[0], -d[1])))))
