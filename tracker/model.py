@@ -351,6 +351,7 @@ class HandModel:
         self._has_abd = np.array([[ai is not None for _, ai in self.slots[f]] for f in FINGERS])
         self._abd_idx = np.array([[ai or 0 for _, ai in self.slots[f]] for f in FINGERS])
         self.pieces = self._build_pieces()
+        self._recent: list[tuple[bytes, Kinematics]] = []     # forward()'s last few results
 
     @property
     def mirrored(self) -> bool:
@@ -405,14 +406,29 @@ class HandModel:
         G = self.global_transform(pose)
         return p @ G[:3, :3].T + G[:3, 3]
 
+    #: how many of forward()'s results are kept: a frame's stages pose the same pose again
+    #: (the refinement's result, its score, the search from it, the fit), 4 in 10 calls
+    recent_poses = 4
+
     def forward(self, pose: Pose) -> Kinematics:
-        """Joints, fingertips and bone transforms of ``pose`` in the camera frame."""
+        """Joints, fingertips and bone transforms of ``pose`` in the camera frame.
+
+        The result's arrays are read-only: the last few are shared by the callers that pose
+        the same numbers again.
+        """
+        key = pose.palm_center.tobytes() + pose.rotation.tobytes() + pose.angles.tobytes()
+        for k, kin in self._recent:
+            if k == key:
+                return kin
         bones, joints = self.local_transforms(pose.angles)
         G = self.global_transform(pose)
         if self.mirrored:   # x -> -x in the hand frame; bones conjugated to stay rotations
             bones = _MIRROR @ bones @ _MIRROR
             joints = joints * np.array([-1.0, 1.0, 1.0])
-        return Kinematics(joints=joints @ G[:3, :3].T + G[:3, 3], bones=G @ bones)
+        kin = Kinematics(joints=joints @ G[:3, :3].T + G[:3, 3], bones=G @ bones)
+        kin.joints.flags.writeable = kin.bones.flags.writeable = False
+        self._recent = [(key, kin)] + self._recent[:self.recent_poses - 1]
+        return kin
 
     # ---- skin
     def _build_pieces(self) -> list[Piece]:

@@ -180,6 +180,7 @@ class PoseEstimator:
         if config.tilt_range_deg is not None:
             self.limits_deg[:2] = config.tilt_range_deg
         self.limits_deg[2] = config.rz_range_deg
+        self._axis_of = None                    # (detection, its forearm_axis)
 
     # ---- section 8.1
     def global_rotation(self, palm_points: np.ndarray, palm_px: np.ndarray,
@@ -413,7 +414,7 @@ class PoseEstimator:
         angles; None: straight), so a bent wrist's forearm does not turn the palm."""
         lim = self.limits_deg
         axis = self._forearm_ends(wrist)
-        du, dv = -forearm_axis(det)                            # forearm -> palm, in the image
+        du, dv = -self._forearm_axis(det)                            # forearm -> palm, in the image
         a_obs = np.arctan2(-du, -dv)
         for _ in range(iterations):
             R = euler_to_matrix(*rotation_from_vectors(normal, np.array([-np.sin(rz), -np.cos(rz)]), lim))
@@ -422,6 +423,13 @@ class PoseEstimator:
             rz = float(np.clip(np.angle(np.exp(1j * (rz + a_obs - np.arctan2(-d[0], -d[1])))),
                                *np.radians(lim[2])))
         return rz
+
+    def _forearm_axis(self, det) -> np.ndarray:
+        """forearm_axis(det), once a detection (the rz of the stages and the restart test
+        both ask)."""
+        if self._axis_of is None or self._axis_of[0] is not det:
+            self._axis_of = (det, forearm_axis(det))
+        return self._axis_of[1]
 
     def _forearm_ends(self, wrist: np.ndarray | None) -> np.ndarray:
         """The two ends (2, 3) of the model forearm's axis in the hand frame, bent at the wrist
@@ -450,7 +458,7 @@ class PoseEstimator:
         depth = -ends[:, 2].mean()
         if depth <= 0 or np.linalg.norm(d) < min_share * self.K.fx * np.linalg.norm(ends[1] - ends[0]) / depth:
             return None
-        du, dv = -forearm_axis(det)
+        du, dv = -self._forearm_axis(det)
         return float(np.angle(np.exp(1j * (np.arctan2(-du, -dv) - np.arctan2(-d[0], -d[1])))))
 
     def refine_palm(self, pose: Pose, palm_points: np.ndarray) -> Pose:

@@ -138,6 +138,7 @@ class PoseRefiner:
         self._wrist_lo = np.radians(t.lower_deg[self._wrist_idx])
         self._wrist_hi = np.radians(t.upper_deg[self._wrist_idx])
         self._samples = self._skin_samples(config.silhouette_samples)
+        self._grid = None                       # finger_search's grid (built at first use)
         self._joint_table()
         self._rigid_bones = np.array([pc.bone for pc in self.skin.rigid])
         m = config.max_step
@@ -407,9 +408,10 @@ class PoseRefiner:
         p, d_rigid = p[~on_forearm], d_rigid.min(0)[~on_forearm]
         d_fing = np.abs(self.skin.finger_distance(p, kin)[0]).reshape(len(p), 5, 3).min(2)   # (N, 5)
         # the nearest skin other than each finger
-        others = np.empty((len(p), 5))
-        for i in range(5):
-            others[:, i] = np.minimum(d_rigid, np.delete(d_fing, i, axis=1).min(1))
+        # (for the nearest finger, the second nearest)
+        two = np.partition(d_fing, 1, axis=1)
+        mine = np.arange(5) == np.argmin(d_fing, axis=1)[:, None]
+        others = np.minimum(d_rigid[:, None], np.where(mine, two[:, 1:2], two[:, :1]))
         free0 = ch.free_of(pose.angles)
         grid = self._search_grid(free0)                              # (5, B, 3)
         B = grid.shape[1]
@@ -423,10 +425,18 @@ class PoseRefiner:
         ab = ab / np.maximum(ln, 1e-12) * seg                         # the distal axis ends short
         r0 = self.skin.r0.reshape(5, 1, 3)
         r1 = self.skin.r1.reshape(5, 1, 3)
-        ap = p[:, None, None, None, :] - a[None]                      # (N, 5, B, 3, 3)
-        t = np.clip(np.einsum("nfbsk,fbsk->nfbs", ap, ab) / (seg[..., 0] ** 2), 0.0, 1.0)
-        q = ap - t[..., None] * ab[None]
-        dist = np.sqrt(np.einsum("nfbsk,nfbsk->nfbs", q, q)) - (r0 + t * (r1 - r0))
+        # the capsule distances as in SkinDistance.finger_distance, from two matrix products
+        # over the (5 B 3) candidate segments; about the palm, so that the expansion of
+        # |p - a|^2 loses no precision
+        c = pose.palm_center
+        pc, ac, abf = p - c, (a - c).reshape(-1, 3), ab.reshape(-1, 3)
+        l2 = np.broadcast_to(seg[..., 0] ** 2, a.shape[:3]).ravel()
+        p_ab = pc @ abf.T - np.einsum("sk,sk->s", ac, abf)            # (p - a) . ab, (N, 5 B 3)
+        t = np.clip(p_ab / l2, 0.0, 1.0)
+        pa2 = np.einsum("nk,nk->n", pc, pc)[:, None] - 2.0 * (pc @ ac.T) + np.einsum("sk,sk->s", ac, ac)
+        axis_d = np.sqrt(np.maximum(pa2 - t * (2.0 * p_ab - t * l2), 0.0))
+        rad = np.broadcast_to(r0, a.shape[:3]).ravel(), np.broadcast_to(r1 - r0, a.shape[:3]).ravel()
+        dist = (axis_d - (rad[0] + t * rad[1])).reshape(len(p), 5, B, 3)
         d_cand = np.abs(dist).min(-1)                                 # (N, 5, B)
         data = np.minimum(np.minimum(d_cand, others[:, :, None]), cap).mean(0) / cfg.score_scales[0]
         # the candidate fingers' axis points off the hand, or in front of what is seen there
@@ -452,15 +462,17 @@ class PoseRefiner:
         finger's grid of flexions (RefineConfig.search_grid_deg; the thumb's of
         search_thumb_deg with its abduction), inside the limits."""
         ch, cfg = self.chains, self.cfg
-        fl = np.radians(np.asarray(cfg.search_grid_deg, float))
-        f0, f1 = np.meshgrid(fl, fl, indexing="ij")
-        th = [np.radians(np.asarray(v, float)) for v in cfg.search_thumb_deg]
-        t0, ta, t1 = np.meshgrid(*th, indexing="ij")
-        n = max(f0.size, t0.size) + 1
-        grid = np.repeat(free0[:, None], n, axis=1)
-        grid[1:, 1:1 + f0.size, 0] = f0.ravel()
-        grid[1:, 1:1 + f0.size, 2] = f1.ravel()
-        grid[0, 1:1 + t0.size] = np.stack([t0.ravel(), ta.ravel(), t1.ravel()], 1)
+        if self._grid is None:          # the grid's fixed values; NaN: the current angle
+            fl = np.radians(np.asarray(cfg.search_grid_deg, float))
+            f0, f1 = np.meshgrid(fl, fl, indexing="ij")
+            th = [np.radians(np.asarray(v, float)) for v in cfg.search_thumb_deg]
+            t0, ta, t1 = np.meshgrid(*th, indexing="ij")
+            grid = np.full((5, max(f0.size, t0.size) + 1, 3), np.nan)
+            grid[1:, 1:1 + f0.size, 0] = f0.ravel()
+            grid[1:, 1:1 + f0.size, 2] = f1.ravel()
+            grid[0, 1:1 + t0.size] = np.stack([t0.ravel(), ta.ravel(), t1.ravel()], 1)
+            self._grid = grid
+        grid = np.where(np.isnan(self._grid), free0[:, None], self._grid)
         return np.clip(grid, ch.lo[:, None], ch.hi[:, None])
 
     # ---- the solver
