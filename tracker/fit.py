@@ -154,14 +154,18 @@ class DistanceGrid:
         """Signed distance (N,) and unit outward normal (N, 3) at points of the bone frame."""
         f = (local - self.origin) / self.step
         i0 = np.floor(f).astype(int)
-        ok = ((i0 >= 0) & (i0 < self._top)).all(1)
+        # (column by column: numpy reduces a length-3 axis slowly)
+        top = self._top
+        ok = (i0[:, 0] >= 0) & (i0[:, 0] < top[0]) & (i0[:, 1] >= 0) & (i0[:, 1] < top[1]) & \
+            (i0[:, 2] >= 0) & (i0[:, 2] < top[2])
         every = ok.all()
         if not every:
             i0, f = i0[ok], f[ok]
         w = f - i0
         # the 8 corners of each point's cell at once: flat indices and trilinear weights
         base = (i0[:, 0] * self.shape[1] + i0[:, 1]) * self.shape[2] + i0[:, 2]
-        vals = self._table[base[:, None] + self._corner_offsets]      # (N, 8, 4)
+        # (np.take: several times quicker than fancy indexing for a gather of rows)
+        vals = np.take(self._table, base[:, None] + self._corner_offsets, axis=0)   # (N, 8, 4)
         wc = np.where(self._corners[None, :, 0], w[:, None, 0], 1.0 - w[:, None, 0]) * \
             np.where(self._corners[None, :, 1], w[:, None, 1], 1.0 - w[:, None, 1]) * \
             np.where(self._corners[None, :, 2], w[:, None, 2], 1.0 - w[:, None, 2])

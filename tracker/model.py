@@ -478,7 +478,7 @@ class HandModel:
     def posed_skin(self, pose: Pose, bones: np.ndarray | None = None, with_normals: bool = True):
         """Skin vertices (N, 3) and, if asked, their outward normals in the camera frame."""
         sk = self.skin
-        B = (self.forward(pose).bones if bones is None else bones)[sk.bone]
+        B = np.take(self.forward(pose).bones if bones is None else bones, sk.bone, axis=0)
         verts = np.einsum("nij,nj->ni", B[:, :3, :3], sk.vertices) + B[:, :3, 3]
         normals = np.einsum("nij,nj->ni", B[:, :3, :3], sk.normals) if with_normals else None
         return verts, normals

@@ -405,7 +405,8 @@ class HandParser:
             lo, hi, tree = trees[c]
             # only points within d_max of the part's bounding box can be nearer than d_max
             p = pts[sel]
-            near = ((p >= lo) & (p <= hi)).all(1)
+            near = (p[:, 0] >= lo[0]) & (p[:, 0] <= hi[0]) & (p[:, 1] >= lo[1]) & (p[:, 1] <= hi[1]) & \
+                (p[:, 2] >= lo[2]) & (p[:, 2] <= hi[2])
             sel = sel[near]
             if sel.size:
                 dist = np.minimum(tree.query(p[near], distance_upper_bound=d_max)[0], d_max)

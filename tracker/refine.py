@@ -229,8 +229,8 @@ class PoseRefiner:
         c[:, 1] = x[:, 2] * a[:, 0] - x[:, 0] * a[:, 2]
         c[:, 2] = x[:, 0] * a[:, 1] - x[:, 1] * a[:, 0]
         c[:, 3:] = a
-        T = np.concatenate([W, V], axis=2).transpose(0, 2, 1)         # (N_BONES, 6, N_PARAMS)
-        return np.einsum("nk,nkj->nj", c, T[bones])
+        T = np.concatenate([W, V], axis=2)                            # (N_BONES, N_PARAMS, 6)
+        return np.einsum("nk,njk->nj", c, np.take(T, bones, axis=0))
 
     @staticmethod
     def _stack(blocks) -> tuple:
@@ -303,7 +303,8 @@ class PoseRefiner:
         e_data = float(np.mean(np.minimum(np.abs(resid), cfg.data_cap_m)))
         # model to data: skin samples off the hand's silhouette, and in front of its surface
         S, Sb = self._samples
-        x = np.einsum("nij,nj->ni", kin.bones[Sb, :3, :3], S) + kin.bones[Sb, :3, 3]
+        x = np.einsum("nij,nj->ni", np.take(kin.bones[:, :3, :3], Sb, axis=0), S) + \
+            np.take(kin.bones[:, :3, 3], Sb, axis=0)
         uv = project(x, K)
         ui = np.clip(np.rint(uv[:, 0]).astype(int), 0, K.width - 1)
         vi = np.clip(np.rint(uv[:, 1]).astype(int), 0, K.height - 1)
@@ -429,15 +430,20 @@ class PoseRefiner:
         # over the (5 B 3) candidate segments; about the palm, so that the expansion of
         # |p - a|^2 loses no precision
         c = pose.palm_center
-        pc, ac, abf = p - c, (a - c).reshape(-1, 3), ab.reshape(-1, 3)
-        l2 = np.broadcast_to(seg[..., 0] ** 2, a.shape[:3]).ravel()
-        p_ab = pc @ abf.T - np.einsum("sk,sk->s", ac, abf)            # (p - a) . ab, (N, 5 B 3)
+        seg_first = (2, 0, 1, 3)                    # (3, 5, B, 3): a phalanx's candidates together
+        pc = p - c
+        ac = (a - c).transpose(seg_first).reshape(-1, 3)
+        abf = ab.transpose(seg_first).reshape(-1, 3)
+        shape = (3, 5, B)
+        l2 = np.broadcast_to((seg[..., 0] ** 2).transpose(2, 0, 1), shape).ravel()
+        p_ab = pc @ abf.T - np.einsum("sk,sk->s", ac, abf)            # (p - a) . ab, (N, 3 5 B)
         t = np.clip(p_ab / l2, 0.0, 1.0)
         pa2 = np.einsum("nk,nk->n", pc, pc)[:, None] - 2.0 * (pc @ ac.T) + np.einsum("sk,sk->s", ac, ac)
         axis_d = np.sqrt(np.maximum(pa2 - t * (2.0 * p_ab - t * l2), 0.0))
-        rad = np.broadcast_to(r0, a.shape[:3]).ravel(), np.broadcast_to(r1 - r0, a.shape[:3]).ravel()
-        dist = (axis_d - (rad[0] + t * rad[1])).reshape(len(p), 5, B, 3)
-        d_cand = np.abs(dist).min(-1)                                 # (N, 5, B)
+        r_a = np.broadcast_to(r0.transpose(2, 0, 1), shape).ravel()
+        r_b = np.broadcast_to((r1 - r0).transpose(2, 0, 1), shape).ravel()
+        dist = np.abs(axis_d - (r_a + t * r_b)).reshape(len(p), 3, 5 * B)
+        d_cand = np.minimum(np.minimum(dist[:, 0], dist[:, 1]), dist[:, 2]).reshape(len(p), 5, B)
         data = np.minimum(np.minimum(d_cand, others[:, :, None]), cap).mean(0) / cfg.score_scales[0]
         # the candidate fingers' axis points off the hand, or in front of what is seen there
         ts = np.linspace(0.25, 1.0, 4)
