@@ -412,3 +412,6 @@ class TrackerConfig:
     init_passes: int = 2
     #: share of the last frame-to-frame change of the global pose added to the reference
     prediction_gain: float = 0.5
+    #: a tracked frame's refinement also starts from that prediction (the last pose, moved
+    #: on), and keeps the better fit (Tracker._refine_tracked)
+    refine_prediction: bool = True

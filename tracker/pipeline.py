@@ -348,8 +348,9 @@ class Tracker:
         return res, data
 
     def _refine_tracked(self, pose: Pose, data: FrameData, tips: dict, predicted: Pose | None):
-        """The refinement of a tracked frame from the stages' ``pose``, with the two other
-        starts it tries when they may do better; the best-scored result."""
+        """The refinement of a tracked frame from the stages' ``pose`` and from the motion's
+        ``predicted`` pose, with the other starts it tries when they may do better (the
+        predicted rotation on a fast turn, the per-finger search); the best-scored result."""
         cfg = self.config
 
         def refined(start: Pose):
@@ -362,6 +363,12 @@ class Tracker:
             return other if self.refiner.score(other) < self.refiner.score(res) else res
 
         res = refined(pose)
+        if cfg.refine_prediction and predicted is not None:
+            # the stages' pose goes where the labels, parsed against the last pose, lead: on a
+            # real hand seen still it walks away (rz a few degrees a frame, the fingers' spread
+            # making up for it) and the fit hardly tells. The last pose, moved on as the
+            # motion predicts, is refined too; the better is kept
+            res = better(res, predicted)
         # a fast turn leaves the stages behind: the motion's predicted rotation is tried too
         if predicted is not None and cfg.turn_check_deg is not None and np.degrees(rotation_angle(
                 euler_to_matrix(*pose.rotation) @ euler_to_matrix(*predicted.rotation).T)) > cfg.turn_check_deg:
