@@ -390,3 +390,30 @@ def test_the_motion_prediction_turns_across_180_degrees():
     turn = (rz - (-179.0) + 180.0) % 360.0 - 180.0
     assert abs(turn - 3.0) < 0.3, rz
     assert abs(np.degrees(p.rotation[0]) - 5.0) < 0.3 and abs(np.degrees(p.rotation[1]) + 3.0) < 0.3
+
+
+@pytest.mark.slow
+def test_a_real_hand_held_still_keeps_its_fingertips():
+    """A real SR305 frame shown 30 times at 30 fps, as a hand held still: the start finds the
+    tips, and the tracked frames must keep them. The stages' pose goes where the labels,
+    parsed against the last pose, lead, and on these frames it walked away (rz a few degrees a
+    frame, the fingers' spread making up for it) while the fit still said ok: over the last 10
+    frames of frames 3, 4, 5 and 7, 25 % of the annotated tips stayed within 15 px (40, 0, 4,
+    58 %). With the motion's prediction refined too, 95 % (100, 86, 100, 94 % measured)."""
+    from tests.conftest import REAL_DATA
+
+    rec = REAL_DATA / "sr305-open-hand"
+    R = RecordingReader(rec)
+    ann = json.loads((rec / "annotations.json").read_text())["frames"]
+    kept = []
+    for fr in (3, 4, 5, 7):
+        truth = ann[str(fr)]["fingertips"]
+        depth = R.depth_mm(fr)
+        with Tracker(R.intrinsics, hand="right", fps=30) as tr:
+            for i in range(30):
+                s = tr.update(depth, t=i / 30)
+                if i >= 20:
+                    assert not s.initialized, f"frame {fr}: a restart on a still hand ({i})"
+                    tips = tr.model_fingertips_px(s)
+                    kept += [np.hypot(*(tips[f] - truth[f])) <= 15.0 for f in FINGERS if truth.get(f)]
+    assert np.mean(kept) >= 0.8, np.mean(kept)
