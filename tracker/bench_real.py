@@ -77,6 +77,41 @@ def recordings(folder: str | Path = REAL_DIR) -> list[Path]:
     return sorted(p for p in Path(folder).iterdir() if (p / "meta.json").is_file())
 
 
+def held_still(rec_path: str | Path, repeats: int = 30, shift_px: int = 0, last: int = 10,
+               frames=None, tracker_kw: dict | None = None) -> dict:
+    """Each annotated frame of a recording (or those of ``frames``) shown ``repeats`` times
+    at 30 fps, as a hand held still (``shift_px`` > 0: moved sideways that many pixels a
+    frame): the share of its annotated tips that the fitted model finds and names right
+    within TIP_RADIUS_PX on the first frame (a start) and over the ``last`` frames (tracked),
+    and the restarts after the first. The recordings' frames are far apart in time (each is
+    a start), so this is the only look at the tracked frames of a real hand they allow."""
+    from .evaluate import read_annotations
+    from .io import RecordingReader
+    from .pipeline import Tracker
+
+    rec = RecordingReader(rec_path)
+    side = rec.meta.hand if rec.meta.hand in ("right", "left") else "right"
+    first, kept, restarts, n = [], [], 0, 0
+    annotated = (read_annotations(rec_path) or {}).get("frames", {})
+    for key, ann in sorted(annotated.items(), key=lambda kv: int(kv[0])):
+        truth = {f: t for f, t in (ann.get("fingertips") or {}).items() if t is not None}
+        if not truth or (frames is not None and int(key) not in frames):
+            continue
+        depth = rec.depth_mm(int(key))
+        n += 1
+        with Tracker(rec.intrinsics, hand=side, fps=30, **(tracker_kw or {})) as tr:
+            for i in range(repeats):
+                s = tr.update(np.roll(depth, shift_px * i, axis=1), t=i / 30)
+                restarts += i > 0 and bool(s.initialized)
+                tips = tr.model_fingertips_px(s)
+                ok = [tips.get(f) is not None and
+                      np.hypot(*(tips[f] - np.add(t, [shift_px * i, 0]))) <= TIP_RADIUS_PX
+                      for f, t in truth.items()]
+                (first if i == 0 else kept if i >= repeats - last else []).extend(ok)
+    return {"frames": n, "first_pct": 100 * float(np.mean(first)) if first else float("nan"),
+            "last_pct": 100 * float(np.mean(kept)) if kept else float("nan"), "restarts": restarts}
+
+
 def bench_real(recs=None, pictures: str | None = None, progress=None, tracker_kw: dict | None = None) -> dict:
     """Track each real recording; its label-free fit, and its annotated tips found."""
     from .evaluate import (fit_of_track, read_annotations, summarize_fit, tips_against_annotations,
@@ -97,6 +132,8 @@ def bench_real(recs=None, pictures: str | None = None, progress=None, tracker_kw
         if ann is not None:
             row["tips"] = tips_against_annotations(summ.lines, ann, RecordingReader(rec).intrinsics,
                                                    TIP_RADIUS_PX)
+            row["held"] = {"still": held_still(rec, tracker_kw=tracker_kw),
+                           "sliding": held_still(rec, shift_px=1, tracker_kw=tracker_kw)}
         if pictures:
             Path(pictures).mkdir(parents=True, exist_ok=True)
             fit_pictures(rec, summ.lines, Path(pictures) / f"fit_{rec.name}.png")
@@ -118,3 +155,13 @@ def print_real(res: dict) -> None:
               f"{d['p90']:>8.1f} {m['median']:>7.1f}% {m['p90']:>7.1f}%{tips[0]:>16}{tips[1]:>8}{sc:>7.3f}")
     print(f"  tips: annotated fingertips found and named right within {TIP_RADIUS_PX:.0f} px, "
           "by the detected tips and by the fitted model's")
+    held = [r for r in res["rows"] if r.get("held")]
+    if held:
+        print("each annotated frame held 30 frames at 30 fps (still, and sliding 1 px a frame): "
+              "tips on the model within 15 px")
+        print(f"  {'recording':<20}{'frames':>7}{'first':>8}{'still, last 10':>16}{'sliding, last 10':>18}"
+              f"{'restarts':>10}")
+        for r in held:
+            a, b = r["held"]["still"], r["held"]["sliding"]
+            print(f"  {r['recording']:<20}{a['frames']:>7}{a['first_pct']:>7.0f}%{a['last_pct']:>15.0f}%"
+                  f"{b['last_pct']:>17.0f}%{a['restarts'] + b['restarts']:>10}")
