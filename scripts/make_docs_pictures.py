@@ -147,6 +147,51 @@ def variation_fit_picture(out: Path, frames: int = 45) -> None:
     viz.save_png(out, viz.grid(tiles, columns=4))
 
 
+def held_still_picture(out: Path, frame: int = 5, showings=(0, 5, 10, 20, 29)) -> None:
+    """A real SR305 frame held still (shown 30 times at 30 fps, as tracker.bench_real.held_still
+    does): the fitted model over the depth at some of the showings, without and with the
+    refinement of the motion's prediction (TrackerConfig.refine_prediction); annotated tips
+    as white rings, the model's tips as dots."""
+    import cv2
+    from dataclasses import replace
+
+    from tracker.bench_real import REAL_DIR
+    from tracker.config import TrackerConfig
+    from tracker.evaluate import read_annotations
+    from tracker.fit import segment_hand
+    from tracker.io import RecordingReader
+    from tracker.pipeline import Tracker
+    from tracker.render import Renderer
+
+    rec = REAL_DIR / "sr305-open-hand"
+    R = RecordingReader(rec)
+    K = R.intrinsics
+    depth = R.depth_mm(frame)
+    mask = segment_hand(depth, K).mask
+    truth = [t for t in read_annotations(rec)["frames"][str(frame)]["fingertips"].values() if t]
+    tiles = []
+    for on in (False, True):
+        cfg = replace(TrackerConfig(), refine_prediction=on)
+        with Tracker(K, hand="right", fps=30, config=cfg) as tr:
+            for i in range(max(showings) + 1):
+                s = tr.update(depth, t=i / 30)
+                if i not in showings:
+                    continue
+                with Renderer(K, tr.model) as show:
+                    labels = show.render(s.pose, with_points=False).labels
+                pic = viz.fit_picture(depth, mask, labels, crop=None)
+                for t in truth:
+                    cv2.circle(pic, (int(t[0]), int(t[1])), 8, (255, 255, 255), 1, cv2.LINE_AA)
+                pic = viz.draw_fingertips(pic, tr.model_fingertips_px(s), radius=4)
+                ys, xs = np.nonzero(mask)
+                pic = pic[max(0, ys.min() - 30):ys.max() + 10, max(0, xs.min() - 30):xs.max() + 30]
+                kept = sum(np.hypot(*(np.asarray(tr.model_fingertips_px(s)[f]) - t)) <= 15
+                           for f, t in read_annotations(rec)["frames"][str(frame)]["fingertips"].items() if t)
+                tiles.append(viz.fit_tile(pic, 220, f"{'now' if on else 'before'}, showing {i}: "
+                                                    f"{kept} of {len(truth)} tips"))
+    viz.save_png(out, viz.grid(tiles, columns=len(showings)))
+
+
 if __name__ == "__main__":
     docs = ROOT / "docs"
     docs.mkdir(exist_ok=True)
@@ -155,5 +200,6 @@ if __name__ == "__main__":
     sr305_detection_picture(docs / "sr305_detection.png")
     fits = sr305_fit_pictures(docs)
     variation_fit_picture(docs / "fit_variations.png")
+    held_still_picture(docs / "fit_held_still.png")
     print("wrote docs/hand_model.png, docs/synthetic_sequences.png, docs/sr305_detection.png, "
-          + ", ".join(str(p.relative_to(ROOT)) for p in fits) + ", docs/fit_variations.png")
+          + ", ".join(str(p.relative_to(ROOT)) for p in fits) + ", docs/fit_variations.png, docs/fit_held_still.png")

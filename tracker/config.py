@@ -253,6 +253,9 @@ class RefineConfig:
 
     #: iterations on a tracked frame (from the paper stages' pose) and after a start
     iterations: int = 3
+    #: ... from the motion's prediction (TrackerConfig.refine_prediction), which starts near
+    #: the last frame's answer
+    prediction_iterations: int = 3
     start_iterations: int = 8
     #: the hand's silhouette is dilated by this (px) before model samples off it are pulled in
     silhouette_slack_px: int = 1

@@ -353,13 +353,14 @@ class Tracker:
         predicted rotation on a fast turn, the per-finger search); the best-scored result."""
         cfg = self.config
 
-        def refined(start: Pose):
+        def refined(start: Pose, iterations: int | None = None):
             # the detected tips pull lightly: on the synthetic sequences a stronger pull made
             # the pose worse (their visible-surface offsets are not exact)
-            return self.refiner.refine(start, data, tips=tips, tip_weight=cfg.refine.tracked_tip_weight)
+            return self.refiner.refine(start, data, tips=tips, iterations=iterations,
+                                       tip_weight=cfg.refine.tracked_tip_weight)
 
-        def better(res, start: Pose):
-            other = refined(start)
+        def better(res, start: Pose, iterations: int | None = None):
+            other = refined(start, iterations)
             return other if self.refiner.score(other) < self.refiner.score(res) else res
 
         res = refined(pose)
@@ -368,7 +369,7 @@ class Tracker:
             # real hand seen still it walks away (rz a few degrees a frame, the fingers' spread
             # making up for it) and the fit hardly tells. The last pose, moved on as the
             # motion predicts, is refined too; the better is kept
-            res = better(res, predicted)
+            res = better(res, predicted, cfg.refine.prediction_iterations)
         # a fast turn leaves the stages behind: the motion's predicted rotation is tried too
         if predicted is not None and cfg.turn_check_deg is not None and np.degrees(rotation_angle(
                 euler_to_matrix(*pose.rotation) @ euler_to_matrix(*predicted.rotation).T)) > cfg.turn_check_deg:
