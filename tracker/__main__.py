@@ -355,7 +355,8 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=("tracker", "real", "render", "parsing", "fingertips", "variation"),
                    help="tracker (default): "
                    "the whole tracker, pose errors and speed per stage, then the real recordings; "
-                   "real: the real recordings of assets/real, label-free; render: renderer "
+                   "real: the real recordings of assets/real, label-free, and each annotated frame held "
+                   "still 30 frames (2 to 3 min); render: renderer "
                    "speed at 320 x 240; parsing: detection + hand parsing on the six sequences "
                    "(Table 1); fingertips: fingertip localization with its ablations; variation: "
                    "the six motions crossed with hand scales, finger lengths, the left hand, wrist "
