@@ -155,7 +155,7 @@ def held_still_picture(out: Path, frame: int = 5, showings=(0, 5, 10, 20, 29)) -
     import cv2
     from dataclasses import replace
 
-    from tracker.bench_real import REAL_DIR
+    from tracker.bench_real import REAL_DIR, TIP_RADIUS_PX
     from tracker.config import TrackerConfig
     from tracker.evaluate import read_annotations
     from tracker.fit import segment_hand
@@ -168,7 +168,7 @@ def held_still_picture(out: Path, frame: int = 5, showings=(0, 5, 10, 20, 29)) -
     K = R.intrinsics
     depth = R.depth_mm(frame)
     mask = segment_hand(depth, K).mask
-    truth = [t for t in read_annotations(rec)["frames"][str(frame)]["fingertips"].values() if t]
+    truth = {f: t for f, t in read_annotations(rec)["frames"][str(frame)]["fingertips"].items() if t}
     tiles = []
     for on in (False, True):
         cfg = replace(TrackerConfig(), refine_prediction=on)
@@ -180,13 +180,13 @@ def held_still_picture(out: Path, frame: int = 5, showings=(0, 5, 10, 20, 29)) -
                 with Renderer(K, tr.model) as show:
                     labels = show.render(s.pose, with_points=False).labels
                 pic = viz.fit_picture(depth, mask, labels, crop=None)
-                for t in truth:
+                for t in truth.values():
                     cv2.circle(pic, (int(t[0]), int(t[1])), 8, (255, 255, 255), 1, cv2.LINE_AA)
-                pic = viz.draw_fingertips(pic, tr.model_fingertips_px(s), radius=4)
+                tips = tr.model_fingertips_px(s)
+                pic = viz.draw_fingertips(pic, tips, radius=4)
                 ys, xs = np.nonzero(mask)
                 pic = pic[max(0, ys.min() - 30):ys.max() + 10, max(0, xs.min() - 30):xs.max() + 30]
-                kept = sum(np.hypot(*(np.asarray(tr.model_fingertips_px(s)[f]) - t)) <= 15
-                           for f, t in read_annotations(rec)["frames"][str(frame)]["fingertips"].items() if t)
+                kept = sum(np.hypot(*(np.asarray(tips[f]) - t)) <= TIP_RADIUS_PX for f, t in truth.items())
                 tiles.append(viz.fit_tile(pic, 220, f"{'now' if on else 'before'}, showing {i}: "
                                                     f"{kept} of {len(truth)} tips"))
     viz.save_png(out, viz.grid(tiles, columns=len(showings)))

@@ -281,8 +281,8 @@ class RefineConfig:
     search_grid_deg: tuple = (0.0, 30.0, 60.0, 90.0)
     search_thumb_deg: tuple = ((-10.0, 20.0, 50.0), (-10.0, 20.0, 50.0), (0.0, 30.0, 60.0))
     #: the same search on every tracked frame, on this many of the hand's points (0: only at
-    #: starts): about 3.5 ms a frame, and 5 to 6 more on the frames whose search changes a
-    #: finger (refined again)
+    #: starts): about 2 ms a frame, and a refinement more on the frames whose search changes
+    #: a finger
     tracked_search_points: int = 200
     silhouette_weight: float = 1.0
     free_space_weight: float = 0.5

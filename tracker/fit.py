@@ -92,6 +92,24 @@ def segment_hand(depth_mm: np.ndarray, K: Intrinsics, config: FitConfig = FitCon
 
 # --------------------------------------------------------------------------- skin distance
 
+def capsule_distance(points: np.ndarray, a: np.ndarray, ab: np.ndarray, l2: np.ndarray,
+                     r0: np.ndarray, dr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distance (N, S) of points (N, 3) to S tapered capsules, and the position t in
+    [0, 1] of the nearest point along each axis (N, S). Capsule s runs from a[s] along ab[s]
+    (|ab[s]|^2 = l2[s]), its radius r0[s] + t dr[s].
+
+    |p - a - t ab|^2 = |p - a|^2 - 2 t (p - a).ab + t^2 |ab|^2, from two matrix products (a
+    few (N, S) arrays instead of (N, S, 3) ones). The expansion of |p - a|^2 loses precision
+    far from the origin: give points and starts about a nearby centre.
+    """
+    p_ab = points @ ab.T - np.einsum("sk,sk->s", a, ab)               # (p - a) . ab
+    t = np.clip(p_ab / l2, 0.0, 1.0)
+    pa2 = np.einsum("nk,nk->n", points, points)[:, None] - 2.0 * (points @ a.T) + \
+        np.einsum("sk,sk->s", a, a)
+    axis_d = np.sqrt(np.maximum(pa2 - t * (2.0 * p_ab - t * l2), 0.0))
+    return axis_d - (r0 + t * dr), t
+
+
 def _piece_samples(piece, spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Points about ``spacing_m`` apart on a skin piece (its bone's frame), with the piece's
     vertices, and their outward normals."""
@@ -247,15 +265,7 @@ class SkinDistance:
         """Signed distance (N, 15) of points to each phalanx surface, and the position t in
         [0, 1] of the nearest point along each axis (N, 15)."""
         a, ab = self.segments(kin)
-        # |p - a - t ab|^2 = |p - a|^2 - 2 t (p - a).ab + t^2 |ab|^2, from two matrix products
-        # (a few (N, 15) arrays instead of (N, 15, 3) ones)
-        p_ab = points @ ab.T - np.einsum("sk,sk->s", a, ab)           # (p - a) . ab
-        l2 = self.seg_len ** 2
-        t = np.clip(p_ab / l2, 0.0, 1.0)
-        pa2 = np.einsum("nk,nk->n", points, points)[:, None] - 2.0 * (points @ a.T) + \
-            np.einsum("sk,sk->s", a, a)
-        axis_d = np.sqrt(np.maximum(pa2 - t * (2.0 * p_ab - t * l2), 0.0))
-        return axis_d - (self.r0 + t * (self.r1 - self.r0)), t
+        return capsule_distance(points, a, ab, self.seg_len ** 2, self.r0, self.r1 - self.r0)
 
     def rigid_distance(self, points: np.ndarray, kin: Kinematics):
         """Signed distance (R, N) of points to each rigid piece (palm, forearm; inf beyond its

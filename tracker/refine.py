@@ -30,7 +30,7 @@ import numpy as np
 
 from .camera import Intrinsics, project
 from .config import RefineConfig
-from .fit import HandPoints, SkinDistance
+from .fit import HandPoints, SkinDistance, capsule_distance
 from .model import (ANGLE_INDEX, FINGERS, FOREARM_BONE, LABELS, N_BONES, WRIST_ANGLES,
                     HandModel, Kinematics, Pose, euler_to_matrix, matrix_to_euler)
 from .chains import FingerChains
@@ -426,23 +426,17 @@ class PoseRefiner:
         ab = ab / np.maximum(ln, 1e-12) * seg                         # the distal axis ends short
         r0 = self.skin.r0.reshape(5, 1, 3)
         r1 = self.skin.r1.reshape(5, 1, 3)
-        # the capsule distances as in SkinDistance.finger_distance, from two matrix products
-        # over the (5 B 3) candidate segments; about the palm, so that the expansion of
-        # |p - a|^2 loses no precision
+        # the (3 5 B) candidate capsules, a phalanx's together, about the palm centre
         c = pose.palm_center
-        seg_first = (2, 0, 1, 3)                    # (3, 5, B, 3): a phalanx's candidates together
-        pc = p - c
-        ac = (a - c).transpose(seg_first).reshape(-1, 3)
-        abf = ab.transpose(seg_first).reshape(-1, 3)
-        shape = (3, 5, B)
-        l2 = np.broadcast_to((seg[..., 0] ** 2).transpose(2, 0, 1), shape).ravel()
-        p_ab = pc @ abf.T - np.einsum("sk,sk->s", ac, abf)            # (p - a) . ab, (N, 3 5 B)
-        t = np.clip(p_ab / l2, 0.0, 1.0)
-        pa2 = np.einsum("nk,nk->n", pc, pc)[:, None] - 2.0 * (pc @ ac.T) + np.einsum("sk,sk->s", ac, ac)
-        axis_d = np.sqrt(np.maximum(pa2 - t * (2.0 * p_ab - t * l2), 0.0))
-        r_a = np.broadcast_to(r0.transpose(2, 0, 1), shape).ravel()
-        r_b = np.broadcast_to((r1 - r0).transpose(2, 0, 1), shape).ravel()
-        dist = np.abs(axis_d - (r_a + t * r_b)).reshape(len(p), 3, 5 * B)
+        seg_first = (2, 0, 1, 3)                                      # (3, 5, B, 3)
+
+        def flat(x):                                                  # (5, B|1, 3) -> (3 5 B,)
+            return np.broadcast_to(x.transpose(2, 0, 1), (3, 5, B)).ravel()
+
+        dist, _ = capsule_distance(p - c, (a - c).transpose(seg_first).reshape(-1, 3),
+                                   ab.transpose(seg_first).reshape(-1, 3), flat(seg[..., 0] ** 2),
+                                   flat(r0), flat(r1 - r0))
+        dist = np.abs(dist).reshape(len(p), 3, 5 * B)
         d_cand = np.minimum(np.minimum(dist[:, 0], dist[:, 1]), dist[:, 2]).reshape(len(p), 5, B)
         data = np.minimum(np.minimum(d_cand, others[:, :, None]), cap).mean(0) / cfg.score_scales[0]
         # the candidate fingers' axis points off the hand, or in front of what is seen there
