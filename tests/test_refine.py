@@ -43,6 +43,28 @@ def test_twists_are_the_derivatives_of_the_skin(hand):
         assert np.abs((x1 - x0) / 1e-6 - J[:, j]).max() < 1e-5, f"parameter {j}"
 
 
+@pytest.mark.parametrize("hand", ["right", "left"])
+def test_image_tip_rows_are_the_derivatives_of_their_residuals(hand):
+    # the tracked frames' tip term: the model tip's pixel offset from a detected tip, in
+    # metres at its depth, less the dead zone; its analytic row against finite differences
+    m = HandModel(HandShape(hand=hand))
+    ref = PoseRefiner(m)
+    pose = _bent(sequence_poses("grasp")[60])
+    kin = m.forward(pose)
+    tips = {f: kin.fingertips[i] + [0.012, -0.008 * i, 0.03] for i, f in enumerate(("thumb", "index", "middle",
+                                                                                   "ring", "pinky"))}
+    (bones, x, a, r), = ref._image_tip_blocks(kin, tips, K)
+    assert len(r) == 5 and (r > 0).all()
+    J = ref._rows(*ref.twists(pose, kin), bones, x, a)
+    for j in range(N_PARAMS):
+        d = np.zeros(N_PARAMS)
+        d[j] = 1e-6
+        (_, _, _, r1), = ref._image_tip_blocks(m.forward(ref._step(pose, d)), tips, K)
+        assert np.abs((r1 - r) / 1e-6 - J[:, j]).max() < 1e-4 * max(1.0, np.abs(J[:, j]).max()), f"parameter {j}"
+    # inside the dead zone a tip adds nothing
+    assert ref._image_tip_blocks(kin, {"index": kin.fingertips[1] + [0.001, 0.0, 0.02]}, K) == []
+
+
 def _frame(pose, hand="right", noise=True, scale=1.0):
     m = HandModel(HandShape(hand=hand, scale=scale))
     with Renderer(K, m, background_mm=BACKGROUND_MM) as r:

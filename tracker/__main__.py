@@ -141,7 +141,8 @@ def cmd_track(args: argparse.Namespace) -> int:
     ms = ", ".join(f"{k} {v:.1f}" for k, v in summary.timing_ms.items())
     skipped = f"; {len(summary.skipped)} unreadable frames skipped" if summary.skipped else ""
     print(f"tracked {args.rec}: hand found on {summary.tracked} of {summary.frames} frames{skipped}; "
-          f"wrote {args.out}\n  median ms per frame: {ms}")
+          f"wrote {args.out}\n  {summary.fps:.1f} frames per second (wall clock, reading included); "
+          f"median ms per frame: {ms}")
     return 0
 
 

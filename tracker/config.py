@@ -287,9 +287,18 @@ class RefineConfig:
     silhouette_weight: float = 1.0
     free_space_weight: float = 0.5
     free_space_margin_m: float = 0.015
-    #: the detected tips' pull at a start (named tips of an open hand), and on tracked frames
+    #: the detected tips' pull at a start (named tips of an open hand)
     tip_weight: float = 0.1
-    tracked_tip_weight: float = 0.0
+    #: on tracked frames, the detected tips hold the model's in the image (0: not at all):
+    #: the weight; the dead zone, in m at the tip's depth plus pixels (the visible tip lies a
+    #: few mm off the model's, and a pixel is 2 to 3 mm at the working resolution); and the
+    #: gate (a detected tip farther than this from the predicted model tip is not used). On
+    #: real frames held still they keep 70 % of the tips instead of 56 %; without the gate the
+    #: synthetic grasps lost 10 to 30 % (a curled finger's knuckle taken for its tip)
+    tracked_tip_weight: float = 0.1
+    tracked_tip_slack_m: float = 0.004
+    tracked_tip_slack_px: float = 1.0
+    tracked_tip_gate_m: float = 0.015
     prior_translation: float = 1e-3
     prior_rotation: float = 1e-5
     prior_finger: float = 1e-6

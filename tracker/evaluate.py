@@ -5,6 +5,8 @@ from __future__ import annotations
 import contextlib
 import json
 import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
@@ -14,6 +16,7 @@ import numpy as np
 from .io import RecordingError, RecordingReader
 from .model import FINGER_ANGLE_NAMES, FINGERS, WRIST_ANGLES
 
+READ_AHEAD = 3       # frames read ahead of the one being tracked
 TIP_RADIUS_M = 0.02   # a detected fingertip within this of the true one, with its name, is found
 
 
@@ -24,6 +27,12 @@ class TrackSummary:
     skipped: list = field(default_factory=list)   # (frame, reason) of frames that could not be read
     timing_ms: dict = field(default_factory=dict)  # stage -> median ms
     lines: list = field(default_factory=list)      # the track-output objects, when ``out`` is None
+    wall_s: float = 0.0                            # wall clock of the frames' loop (reading included)
+
+    @property
+    def fps(self) -> float:
+        """Frames tracked per second of wall clock (reading, tracking and writing)."""
+        return self.frames / self.wall_s if self.wall_s > 0 else float("nan")
 
 
 def track_recording(rec_path: str | Path, out: str | Path | None, hand: str | None = None,
@@ -52,11 +61,18 @@ def track_recording(rec_path: str | Path, out: str | Path | None, hand: str | No
     summary = TrackSummary(frames=len(rec), tracked=0)
     stage_ms: dict[str, list] = {}
     with Tracker(rec.intrinsics, hand=hand, fps=rec.meta.fps, **(tracker_kw or {})) as tracker, \
-            (open(out_path, "w") if out_path else contextlib.nullcontext()) as fh:
+            (open(out_path, "w") if out_path else contextlib.nullcontext()) as fh, \
+            ThreadPoolExecutor(1, thread_name_prefix="read") as reader:
         frames = range(len(rec))
+        # the next frames are read and decoded on a thread (PNG decoding releases the GIL)
+        # while this one is tracked
+        ahead = {i: reader.submit(rec.depth_mm, i) for i in frames[:READ_AHEAD]}
+        t0 = time.perf_counter()
         for i in (progress(frames) if progress else frames):
+            if i + READ_AHEAD < len(frames):
+                ahead[i + READ_AHEAD] = reader.submit(rec.depth_mm, i + READ_AHEAD)
             try:
-                depth = rec.depth_mm(i)
+                depth = ahead.pop(i).result()
             except RecordingError as e:
                 summary.skipped.append((i, e.problem))
                 warn(f"warning: {e}; frame {i} skipped")
@@ -74,6 +90,7 @@ def track_recording(rec_path: str | Path, out: str | Path | None, hand: str | No
             else:
                 fh.write(json.dumps(line) + "\n")
                 fh.flush()
+        summary.wall_s = time.perf_counter() - t0
     summary.timing_ms = {k: float(np.median(v)) for k, v in stage_ms.items()}
     return summary
 

@@ -352,12 +352,10 @@ class Tracker:
         ``predicted`` pose, with the other starts it tries when they may do better (the
         predicted rotation on a fast turn, the per-finger search); the best-scored result."""
         cfg = self.config
+        tips = self._trusted_tips(tips, predicted) if cfg.refine.tracked_tip_weight > 0 else None
 
         def refined(start: Pose, iterations: int | None = None):
-            # the detected tips pull lightly: on the synthetic sequences a stronger pull made
-            # the pose worse (their visible-surface offsets are not exact)
-            return self.refiner.refine(start, data, tips=tips, iterations=iterations,
-                                       tip_weight=cfg.refine.tracked_tip_weight)
+            return self.refiner.refine(start, data, iterations=iterations, image_tips=tips)
 
         def better(res, start: Pose, iterations: int | None = None):
             other = refined(start, iterations)
@@ -386,6 +384,26 @@ class Tracker:
             if not np.array_equal(searched.angles, res.pose.angles):
                 res = better(res, searched)
         return res
+
+    def _trusted_tips(self, tips: dict, predicted: Pose | None) -> dict | None:
+        """The detected tips that a tracked frame's refinement holds the model's tips to: those
+        within ``RefineConfig.tracked_tip_gate_m`` (in the image, in metres at the tip's depth)
+        of where the motion's prediction puts the model's. A tip farther off is more often a
+        curled finger's knuckle taken for its tip than a finger that moved so far in 1/30 s."""
+        if not tips or predicted is None:
+            return None
+        model_tips = self.model.forward(predicted).fingertips
+        K, gate = self.K, self.config.refine.tracked_tip_gate_m
+        out = {}
+        for i, f in enumerate(FINGERS):
+            t = tips.get(f)
+            if t is None:
+                continue
+            m = model_tips[i]
+            off = np.hypot(*(project(np.asarray(t, float)[None], K)[0] - project(m[None], K)[0]))
+            if off * -m[2] / K.fx < gate:
+                out[f] = t
+        return out or None
 
     def _calibrate(self, state: HandState, data: FrameData) -> None:
         """Sum this frame into the shape's estimate when it shows the open hand well; step

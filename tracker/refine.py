@@ -269,7 +269,7 @@ class PoseRefiner:
 
     # ---- the energy's terms, linearized
     def _blocks(self, pose: Pose, kin: Kinematics, frame: FrameData, tips: dict | None,
-                tip_weight: float | None = None):
+                tip_weight: float | None = None, image_tips: dict | None = None):
         """The energy's residuals as blocks (bones, points x, directions a, residuals): each
         residual changes as a . dx of its skin point x on its bone (weights folded into a and
         the residual); and the mean capped data distance and the share of skin off the hand."""
@@ -339,15 +339,43 @@ class PoseRefiner:
                     tip = kin.fingertips[i]
                     blocks.append((np.full(3, 3 + 3 * i), np.tile(tip, (3, 1)), np.eye(3) * wt,
                                    (tip - np.asarray(tips[f])) * wt))
+        if image_tips:
+            blocks += self._image_tip_blocks(kin, image_tips, K)
         return blocks, (e_data, off_share, np.abs(resid))
 
+    def _image_tip_blocks(self, kin: Kinematics, tips: dict, K: Intrinsics) -> list:
+        """The model's fingertips held to detected ones in the image: each tip's pixel offset,
+        in metres at the model tip's depth, beyond ``tracked_tip_slack_m`` (a dead zone: the
+        visible tip lies a little off the model's), one residual along the offset. Unlike the
+        3D pull, the tip's reading, often noisy at the silhouette's end, does not count."""
+        cfg = self.cfg
+        idx = np.array([i for i, f in enumerate(FINGERS) if tips.get(f) is not None], int)
+        if not len(idx):
+            return []
+        x = kin.fingertips[idx]                                       # (M, 3)
+        d = -x[:, 2]
+        e = (project(x, K) - project(np.array([tips[FINGERS[i]] for i in idx], float), K)) * \
+            (d[:, None] / np.array([K.fx, K.fy]))
+        n = np.hypot(e[:, 0], e[:, 1])
+        slack = cfg.tracked_tip_slack_m + cfg.tracked_tip_slack_px * d / K.fx
+        far = n > slack
+        if not far.any():
+            return []
+        x, d, u, n, slack = x[far], d[far], e[far] / n[far, None], n[far], slack[far]
+        wt = np.sqrt(cfg.tracked_tip_weight)
+        # one residual along the offset e = (du d / fx, dv d / fy), d = -z: d e = (dx, -dy) +
+        # ((x, -y) - e) dz / d, d |e| = u . d e, and the slack's pixels grow with d
+        a = np.stack([u[:, 0], -u[:, 1], (u[:, 0] * x[:, 0] - u[:, 1] * x[:, 1] - n) / d +
+                      cfg.tracked_tip_slack_px / K.fx], 1) * wt
+        return [(3 + 3 * idx[far], x, a, (n - slack) * wt)]
+
     def _linearize(self, pose: Pose, frame: FrameData, tips: dict | None, jacobian: bool = True,
-                   tip_weight: float | None = None):
+                   tip_weight: float | None = None, image_tips: dict | None = None):
         """Residuals r and Jacobian J (r + J delta ~ r(theta + delta); None unless
         ``jacobian``), weights folded in, and the energy's parts for the result: the mean
         capped data distance, the share of skin off the hand, each point's distance."""
         kin = self.model.forward(pose)
-        blocks, stats = self._blocks(pose, kin, frame, tips, tip_weight)
+        blocks, stats = self._blocks(pose, kin, frame, tips, tip_weight, image_tips)
         b, x, a, r = self._stack(blocks)
         J = self._rows(*self.twists(pose, kin), b, x, a) if jacobian else None
         return r, J, stats
@@ -492,12 +520,13 @@ class PoseRefiner:
 
     def refine(self, pose: Pose, frame: FrameData, ref: Pose | None = None,
                tips: dict | None = None, iterations: int | None = None,
-               tip_weight: float | None = None) -> RefineResult:
+               tip_weight: float | None = None, image_tips: dict | None = None) -> RefineResult:
         """Levenberg-Marquardt from ``pose`` toward the minimum of E (module doc).
 
         ``ref`` is the prior's pose (default: the start), ``tips`` the detected fingertips
         {finger: (3,) | None} to hold the model's tips to, with ``tip_weight`` (default
-        RefineConfig.tip_weight).
+        RefineConfig.tip_weight); ``image_tips`` the same, held in the image only (their
+        pixels; RefineConfig.tracked_tip_weight and tracked_tip_slack_m).
         """
         cfg = self.cfg
         ref = pose if ref is None else ref
@@ -505,7 +534,8 @@ class PoseRefiner:
         lam = cfg.damping
         cur = pose
         n_it = iterations if iterations is not None else cfg.iterations
-        r, J, stats = self._linearize(cur, frame, tips, jacobian=n_it > 0, tip_weight=tip_weight)
+        r, J, stats = self._linearize(cur, frame, tips, jacobian=n_it > 0, tip_weight=tip_weight,
+                                     image_tips=image_tips)
         pr = self._prior(cur, ref) * wp
         energy = float(r @ r + pr @ pr)
         best = (energy, cur, stats)
@@ -521,7 +551,8 @@ class PoseRefiner:
             # lead on; the damping follows, and the best pose seen is the answer
             cur = self._step(cur, delta)
             last = it == n_it - 1 or np.abs(delta).max() < cfg.converged
-            r, J, stats = self._linearize(cur, frame, tips, jacobian=not last, tip_weight=tip_weight)
+            r, J, stats = self._linearize(cur, frame, tips, jacobian=not last, tip_weight=tip_weight,
+                                         image_tips=image_tips)
             pr = self._prior(cur, ref) * wp
             en = float(r @ r + pr @ pr)
             lam = max(lam * 0.3, 1e-6) if en < energy else lam * 4.0
