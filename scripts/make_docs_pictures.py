@@ -149,9 +149,10 @@ def variation_fit_picture(out: Path, frames: int = 45) -> None:
 
 def held_still_picture(out: Path, frame: int = 5, showings=(0, 5, 10, 20, 29)) -> None:
     """A real SR305 frame held still (shown 30 times at 30 fps, as tracker.bench_real.held_still
-    does): the fitted model over the depth at some of the showings, without and with the
-    refinement of the motion's prediction (TrackerConfig.refine_prediction); annotated tips
-    as white rings, the model's tips as dots."""
+    does): the fitted model over the depth at some of the showings; a row each for the tracker
+    without the refinement of the motion's prediction (TrackerConfig.refine_prediction) and
+    without the detected tips held in the image (RefineConfig.tracked_tip_weight), with the
+    first, and with both (now); annotated tips as white rings, the model's tips as dots."""
     import cv2
     from dataclasses import replace
 
@@ -170,8 +171,11 @@ def held_still_picture(out: Path, frame: int = 5, showings=(0, 5, 10, 20, 29)) -
     mask = segment_hand(depth, K).mask
     truth = {f: t for f, t in read_annotations(rec)["frames"][str(frame)]["fingertips"].items() if t}
     tiles = []
-    for on in (False, True):
-        cfg = replace(TrackerConfig(), refine_prediction=on)
+    base = TrackerConfig()
+    rows = (("neither", replace(base, refine_prediction=False, refine=replace(base.refine, tracked_tip_weight=0.0))),
+            ("prediction", replace(base, refine=replace(base.refine, tracked_tip_weight=0.0))),
+            ("now", base))
+    for name, cfg in rows:
         with Tracker(K, hand="right", fps=30, config=cfg) as tr:
             for i in range(max(showings) + 1):
                 s = tr.update(depth, t=i / 30)
@@ -187,8 +191,7 @@ def held_still_picture(out: Path, frame: int = 5, showings=(0, 5, 10, 20, 29)) -
                 ys, xs = np.nonzero(mask)
                 pic = pic[max(0, ys.min() - 30):ys.max() + 10, max(0, xs.min() - 30):xs.max() + 30]
                 kept = sum(np.hypot(*(np.asarray(tips[f]) - t)) <= TIP_RADIUS_PX for f, t in truth.items())
-                tiles.append(viz.fit_tile(pic, 220, f"{'now' if on else 'before'}, showing {i}: "
-                                                    f"{kept} of {len(truth)} tips"))
+                tiles.append(viz.fit_tile(pic, 220, f"{name}, showing {i}: {kept} of {len(truth)} tips"))
     viz.save_png(out, viz.grid(tiles, columns=len(showings)))
 
 

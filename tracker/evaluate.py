@@ -6,7 +6,6 @@ import contextlib
 import json
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
@@ -16,7 +15,6 @@ import numpy as np
 from .io import RecordingError, RecordingReader
 from .model import FINGER_ANGLE_NAMES, FINGERS, WRIST_ANGLES
 
-READ_AHEAD = 3       # frames read ahead of the one being tracked
 TIP_RADIUS_M = 0.02   # a detected fingertip within this of the true one, with its name, is found
 
 
@@ -61,18 +59,12 @@ def track_recording(rec_path: str | Path, out: str | Path | None, hand: str | No
     summary = TrackSummary(frames=len(rec), tracked=0)
     stage_ms: dict[str, list] = {}
     with Tracker(rec.intrinsics, hand=hand, fps=rec.meta.fps, **(tracker_kw or {})) as tracker, \
-            (open(out_path, "w") if out_path else contextlib.nullcontext()) as fh, \
-            ThreadPoolExecutor(1, thread_name_prefix="read") as reader:
+            (open(out_path, "w") if out_path else contextlib.nullcontext()) as fh:
         frames = range(len(rec))
-        # the next frames are read and decoded on a thread (PNG decoding releases the GIL)
-        # while this one is tracked
-        ahead = {i: reader.submit(rec.depth_mm, i) for i in frames[:READ_AHEAD]}
         t0 = time.perf_counter()
         for i in (progress(frames) if progress else frames):
-            if i + READ_AHEAD < len(frames):
-                ahead[i + READ_AHEAD] = reader.submit(rec.depth_mm, i + READ_AHEAD)
             try:
-                depth = ahead.pop(i).result()
+                depth = rec.depth_mm(i)
             except RecordingError as e:
                 summary.skipped.append((i, e.problem))
                 warn(f"warning: {e}; frame {i} skipped")
