@@ -23,44 +23,51 @@ def _bent(pose: Pose) -> Pose:
     return p
 
 
+def _bent_grasp(hand: str):
+    """A refiner of the model hand, a grasp pose with a bent wrist, and its kinematics."""
+    ref = PoseRefiner(HandModel(HandShape(hand=hand)))
+    pose = _bent(sequence_poses("grasp")[60])
+    return ref, pose, ref.model.forward(pose)
+
+
+def _finite_differences(ref: PoseRefiner, pose: Pose, value, step: float = 1e-6):
+    """(value(pose moved by ``step`` along parameter j) - value(pose)) / step, for every j."""
+    v0 = value(ref.model.forward(pose))
+    for j in range(N_PARAMS):
+        d = np.zeros(N_PARAMS)
+        d[j] = step
+        yield j, (value(ref.model.forward(ref._step(pose, d))) - v0) / step
+
+
 @pytest.mark.parametrize("hand", ["right", "left"])
 def test_twists_are_the_derivatives_of_the_skin(hand):
     # every parameter's analytic d x / d theta against finite differences of the posed
     # skin samples: global, coupled finger angles, wrist; mirrored hands too
-    m = HandModel(HandShape(hand=hand))
-    ref = PoseRefiner(m)
-    pose = _bent(sequence_poses("grasp")[60])
-    kin = m.forward(pose)
+    ref, pose, kin = _bent_grasp(hand)
     W, V = ref.twists(pose, kin)
     S, Sb = ref._samples
-    x0 = np.einsum("nij,nj->ni", kin.bones[Sb, :3, :3], S) + kin.bones[Sb, :3, 3]
+
+    def skin(k):
+        return np.einsum("nij,nj->ni", k.bones[Sb, :3, :3], S) + k.bones[Sb, :3, 3]
+
+    x0 = skin(kin)
     J = np.stack([ref._rows(W, V, Sb, x0, np.tile(np.eye(3)[k], (len(x0), 1))) for k in range(3)], -1)
-    for j in range(N_PARAMS):
-        d = np.zeros(N_PARAMS)
-        d[j] = 1e-6
-        k2 = m.forward(ref._step(pose, d))
-        x1 = np.einsum("nij,nj->ni", k2.bones[Sb, :3, :3], S) + k2.bones[Sb, :3, 3]
-        assert np.abs((x1 - x0) / 1e-6 - J[:, j]).max() < 1e-5, f"parameter {j}"
+    for j, dx in _finite_differences(ref, pose, skin):
+        assert np.abs(dx - J[:, j]).max() < 1e-5, f"parameter {j}"
 
 
 @pytest.mark.parametrize("hand", ["right", "left"])
 def test_image_tip_rows_are_the_derivatives_of_their_residuals(hand):
     # the tracked frames' tip term: the model tip's pixel offset from a detected tip, in
     # metres at its depth, less the dead zone; its analytic row against finite differences
-    m = HandModel(HandShape(hand=hand))
-    ref = PoseRefiner(m)
-    pose = _bent(sequence_poses("grasp")[60])
-    kin = m.forward(pose)
+    ref, pose, kin = _bent_grasp(hand)
     tips = {f: kin.fingertips[i] + [0.012, -0.008 * i, 0.03] for i, f in enumerate(("thumb", "index", "middle",
                                                                                    "ring", "pinky"))}
     (bones, x, a, r), = ref._image_tip_blocks(kin, tips, K)
     assert len(r) == 5 and (r > 0).all()
     J = ref._rows(*ref.twists(pose, kin), bones, x, a)
-    for j in range(N_PARAMS):
-        d = np.zeros(N_PARAMS)
-        d[j] = 1e-6
-        (_, _, _, r1), = ref._image_tip_blocks(m.forward(ref._step(pose, d)), tips, K)
-        assert np.abs((r1 - r) / 1e-6 - J[:, j]).max() < 1e-4 * max(1.0, np.abs(J[:, j]).max()), f"parameter {j}"
+    for j, dr in _finite_differences(ref, pose, lambda k: ref._image_tip_blocks(k, tips, K)[0][3]):
+        assert np.abs(dr - J[:, j]).max() < 1e-4 * max(1.0, np.abs(J[:, j]).max()), f"parameter {j}"
     # inside the dead zone a tip adds nothing
     assert ref._image_tip_blocks(kin, {"index": kin.fingertips[1] + [0.001, 0.0, 0.02]}, K) == []
 

@@ -296,7 +296,7 @@ class RefineConfig:
     #: real frames held still they keep 70 % of the tips instead of 56 %; without the gate the
     #: synthetic grasps lost 10 to 30 % (a curled finger's knuckle taken for its tip)
     tracked_tip_weight: float = 0.1
-    tracked_tip_slack_m: float = 0.004
+    tracked_tip_slack_m: float = 0.007
     tracked_tip_slack_px: float = 1.0
     tracked_tip_gate_m: float = 0.015
     prior_translation: float = 1e-3
