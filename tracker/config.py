@@ -293,8 +293,9 @@ class RefineConfig:
     #: the weight; the dead zone, in m at the tip's depth plus pixels (the visible tip lies a
     #: few mm off the model's, and a pixel is 2 to 3 mm at the working resolution); and the
     #: gate (a detected tip farther than this from the predicted model tip is not used). On
-    #: real frames held still they keep 70 % of the tips instead of 56 %; without the gate the
-    #: synthetic grasps lost 10 to 30 % (a curled finger's knuckle taken for its tip)
+    #: real frames held still they keep about 72 % of the tips instead of 56 %; without the
+    #: gate the synthetic grasps lost 10 to 30 % (a curled finger's knuckle taken for its
+    #: tip), with a dead zone of 4 mm + 1 px the variation cells 3 to 19 %
     tracked_tip_weight: float = 0.1
     tracked_tip_slack_m: float = 0.007
     tracked_tip_slack_px: float = 1.0
