@@ -183,7 +183,9 @@ def test_the_sessions_shape_goes_to_the_next_tracker_and_recalibrate_reaches_it(
         assert snap.hand_length_mm == pytest.approx(0.9 * 190.0, abs=0.5)
         assert inst.session_shape.scale == 0.9
         inst.request_source("another")
-        assert wait_for(lambda: len(built) == 2 and inst.snapshot().frames >= 3)
+        # (the snapshot's frame count runs on over the switch: wait for one of the new tracker's)
+        assert wait_for(lambda: len(built) == 2 and built[1].frames >= 3 and
+                        inst.snapshot().model is built[1].model)
         assert built[1].shape_given.scale == 0.9                 # the new tracker starts from it
         assert inst.snapshot().shape_state == "estimating"
         assert inst.snapshot().hand_length_mm == pytest.approx(171.0, abs=0.5)
