@@ -28,7 +28,7 @@ from .model import (ANGLE_NAMES, FINGERS, HandModel, HandShape, Pose, euler_to_m
 from .open_hand import open_hand_fingertips, open_hand_pose
 from .parse import HandParser
 from .pose import PoseEstimator
-from .refine import FrameData, PoseRefiner
+from .refine import FrameData, PoseRefiner, image_offsets
 from .shape import ShapeEstimator
 
 STAGES = ("detect", "parse", "fingertips", "pose", "refine", "fit", "shape")
@@ -390,20 +390,13 @@ class Tracker:
         within ``RefineConfig.tracked_tip_gate_m`` (in the image, in metres at the tip's depth)
         of where the motion's prediction puts the model's. A tip farther off is more often a
         curled finger's knuckle taken for its tip than a finger that moved so far in 1/30 s."""
-        if not tips or predicted is None:
+        names = [f for f in FINGERS if tips and tips.get(f) is not None]
+        if not names or predicted is None:
             return None
-        model_tips = self.model.forward(predicted).fingertips
-        K, gate = self.K, self.config.refine.tracked_tip_gate_m
-        out = {}
-        for i, f in enumerate(FINGERS):
-            t = tips.get(f)
-            if t is None:
-                continue
-            m = model_tips[i]
-            off = np.hypot(*(project(np.asarray(t, float)[None], K)[0] - project(m[None], K)[0]))
-            if off * -m[2] / K.fx < gate:
-                out[f] = t
-        return out or None
+        model_tips = self.model.forward(predicted).fingertips[[FINGERS.index(f) for f in names]]
+        off = image_offsets(model_tips, np.array([tips[f] for f in names], float), self.K)
+        near = np.hypot(off[:, 0], off[:, 1]) < self.config.refine.tracked_tip_gate_m
+        return {f: tips[f] for f, ok in zip(names, near) if ok} or None
 
     def _calibrate(self, state: HandState, data: FrameData) -> None:
         """Sum this frame into the shape's estimate when it shows the open hand well; step

@@ -104,6 +104,12 @@ class FrameData:
         return self.table[self.labels[np.clip(v, v0, v1 - 1) - v0, np.clip(u, u0, u1 - 1) - u0]]
 
 
+def image_offsets(x: np.ndarray, targets: np.ndarray, K: Intrinsics) -> np.ndarray:
+    """The image offsets (N, 2) of points ``x`` (N, 3) from ``targets`` (N, 3), in metres at
+    the depth of ``x``: (du d / fx, dv d / fy), d = -z."""
+    return (project(x, K) - project(targets, K)) * (-x[:, 2:3] / np.array([K.fx, K.fy]))
+
+
 @dataclass
 class RefineResult:
     pose: Pose
@@ -269,7 +275,7 @@ class PoseRefiner:
 
     # ---- the energy's terms, linearized
     def _blocks(self, pose: Pose, kin: Kinematics, frame: FrameData, tips: dict | None,
-                tip_weight: float | None = None, image_tips: dict | None = None):
+                image_tips: dict | None = None):
         """The energy's residuals as blocks (bones, points x, directions a, residuals): each
         residual changes as a . dx of its skin point x on its bone (weights folded into a and
         the residual); and the mean capped data distance and the share of skin off the hand."""
@@ -333,7 +339,7 @@ class PoseRefiner:
         off_share = float((off.sum() + front.sum()) / n_s)
         # the detected fingertips
         if tips:
-            wt = np.sqrt(cfg.tip_weight if tip_weight is None else tip_weight)
+            wt = np.sqrt(cfg.tip_weight)
             for i, f in enumerate(FINGERS):
                 if tips.get(f) is not None:
                     tip = kin.fingertips[i]
@@ -354,8 +360,7 @@ class PoseRefiner:
             return []
         x = kin.fingertips[idx]                                       # (M, 3)
         d = -x[:, 2]
-        e = (project(x, K) - project(np.array([tips[FINGERS[i]] for i in idx], float), K)) * \
-            (d[:, None] / np.array([K.fx, K.fy]))
+        e = image_offsets(x, np.array([tips[FINGERS[i]] for i in idx], float), K)
         n = np.hypot(e[:, 0], e[:, 1])
         slack = cfg.tracked_tip_slack_m + cfg.tracked_tip_slack_px * d / K.fx
         far = n > slack
@@ -370,12 +375,12 @@ class PoseRefiner:
         return [(3 + 3 * idx[far], x, a, (n - slack) * wt)]
 
     def _linearize(self, pose: Pose, frame: FrameData, tips: dict | None, jacobian: bool = True,
-                   tip_weight: float | None = None, image_tips: dict | None = None):
+                   image_tips: dict | None = None):
         """Residuals r and Jacobian J (r + J delta ~ r(theta + delta); None unless
         ``jacobian``), weights folded in, and the energy's parts for the result: the mean
         capped data distance, the share of skin off the hand, each point's distance."""
         kin = self.model.forward(pose)
-        blocks, stats = self._blocks(pose, kin, frame, tips, tip_weight, image_tips)
+        blocks, stats = self._blocks(pose, kin, frame, tips, image_tips)
         b, x, a, r = self._stack(blocks)
         J = self._rows(*self.twists(pose, kin), b, x, a) if jacobian else None
         return r, J, stats
@@ -520,13 +525,13 @@ class PoseRefiner:
 
     def refine(self, pose: Pose, frame: FrameData, ref: Pose | None = None,
                tips: dict | None = None, iterations: int | None = None,
-               tip_weight: float | None = None, image_tips: dict | None = None) -> RefineResult:
+               image_tips: dict | None = None) -> RefineResult:
         """Levenberg-Marquardt from ``pose`` toward the minimum of E (module doc).
 
         ``ref`` is the prior's pose (default: the start), ``tips`` the detected fingertips
-        {finger: (3,) | None} to hold the model's tips to, with ``tip_weight`` (default
-        RefineConfig.tip_weight); ``image_tips`` the same, held in the image only (their
-        pixels; RefineConfig.tracked_tip_weight and tracked_tip_slack_m).
+        {finger: (3,) | None} to hold the model's tips to (RefineConfig.tip_weight);
+        ``image_tips`` the same, held in the image only (their pixels;
+        RefineConfig.tracked_tip_*).
         """
         cfg = self.cfg
         ref = pose if ref is None else ref
@@ -534,8 +539,7 @@ class PoseRefiner:
         lam = cfg.damping
         cur = pose
         n_it = iterations if iterations is not None else cfg.iterations
-        r, J, stats = self._linearize(cur, frame, tips, jacobian=n_it > 0, tip_weight=tip_weight,
-                                     image_tips=image_tips)
+        r, J, stats = self._linearize(cur, frame, tips, jacobian=n_it > 0, image_tips=image_tips)
         pr = self._prior(cur, ref) * wp
         energy = float(r @ r + pr @ pr)
         best = (energy, cur, stats)
@@ -551,8 +555,7 @@ class PoseRefiner:
             # lead on; the damping follows, and the best pose seen is the answer
             cur = self._step(cur, delta)
             last = it == n_it - 1 or np.abs(delta).max() < cfg.converged
-            r, J, stats = self._linearize(cur, frame, tips, jacobian=not last, tip_weight=tip_weight,
-                                         image_tips=image_tips)
+            r, J, stats = self._linearize(cur, frame, tips, jacobian=not last, image_tips=image_tips)
             pr = self._prior(cur, ref) * wp
             en = float(r @ r + pr @ pr)
             lam = max(lam * 0.3, 1e-6) if en < energy else lam * 4.0
