@@ -27,6 +27,7 @@ from scipy.spatial import cKDTree
 
 from .camera import Intrinsics, backproject, project
 from .config import FitConfig
+from .kernels import nearest_skin
 from .model import FINGERS, FOREARM_BONE, LABELS, HandModel, HandShape, Kinematics, Pose
 
 
@@ -255,6 +256,13 @@ class SkinDistance:
         self.seg_len = L.copy()
         self.seg_len[:, 2] = np.maximum(L[:, 2] - r[:, 3], 1e-4)
         self.seg_len = self.seg_len.ravel()
+        # the rigid pieces' grids, packed for tracker.kernels.nearest_skin
+        g = self.grids
+        self._rigid_bones = np.array([pc.bone for pc in self.rigid], np.int64)
+        self._grid_pack = (np.array([x.origin for x in g]), np.array([x.step for x in g], float),
+                           np.array([x.shape for x in g], np.int64),
+                           np.ascontiguousarray(np.vstack([x._table for x in g])),
+                           np.cumsum([0] + [len(x._table) for x in g[:-1]]).astype(np.int64))
 
     def segments(self, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
         """Start points and axis vectors (15, 3) of the 15 phalanx capsules of a pose."""
@@ -277,6 +285,17 @@ class SkinDistance:
             d[r], nl = grid.lookup((points - B[:3, 3]) @ B[:3, :3] / self.scale)
             n[r] = nl @ B[:3, :3].T
         return d * self.scale, n
+
+    def nearest(self, points: np.ndarray, kin: Kinematics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each point's signed distance (N,) to the nearest piece of skin (a phalanx capsule
+        or, when nearer than every capsule, a rigid piece), the outward normal there (N, 3)
+        and that piece's bone (N,): :meth:`finger_distance` and :meth:`rigid_distance`'s
+        nearest, in one compiled loop (tracker.kernels)."""
+        a, ab = self.segments(kin)
+        B = kin.bones[[pc.bone for pc in self.rigid]]
+        return nearest_skin(np.ascontiguousarray(points, float), a, ab, self.seg_len ** 2, self.r0,
+                            self.r1 - self.r0, B[:, :3, :3], B[:, :3, 3], float(self.scale),
+                            *self._grid_pack, self._rigid_bones)
 
     def distance(self, points: np.ndarray, pose: Pose, kin: Kinematics | None = None) -> np.ndarray:
         """Unsigned distance (N,) of points (N, 3) to the posed skin."""

@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from .kernels import chain_transforms
+
 TABLE_PATH = Path(__file__).resolve().parents[1] / "assets" / "hand_model.json"
 
 FINGERS = ("thumb", "index", "middle", "ring", "pinky")
@@ -369,24 +371,12 @@ class HandModel:
         """
         a = np.asarray(angles, float)
         flex, abd = a[self._flex_idx], np.where(self._has_abd, -a[self._abd_idx], 0.0)   # (5, 3)
-        c, s, cz, sz = np.cos(flex), np.sin(flex), np.cos(abd), np.sin(abd)
-        zero = np.zeros_like(c)
-        Rj = np.stack([np.stack([cz, -sz * c, sz * s], -1), np.stack([sz, cz * c, -cz * s], -1),
-                       np.stack([zero, s, c], -1)], -2)                   # (5, 3, 3, 3)
-        R, p = self._base_R, self._base_p
         bones = np.zeros((N_BONES, 4, 4))
         bones[:, 3, 3] = 1.0
         bones[0] = np.eye(4)
-        fb = bones[1:FOREARM_BONE].reshape(5, 3, 4, 4)
         joints = np.empty((len(JOINT_NAMES), 3))
         joints[0] = self.wrist
-        fj = joints[1:].reshape(5, 4, 3)
-        for k in range(3):
-            fj[:, k] = p
-            R = R @ Rj[:, k]
-            fb[:, k, :3, :3], fb[:, k, :3, 3] = R, p
-            p = p + R[:, :, 1] * self._lengths[:, k, None]
-        fj[:, 3] = p
+        chain_transforms(self._base_R, self._base_p, self._lengths, flex, abd, bones, joints)
         f, dv = a[self._wrist_idx]
         cf, sf, cd, sd = np.cos(f), np.sin(f), np.cos(dv), np.sin(dv)
         # (Rz(-dev) Rx(flex))^T = Rx(-flex) Rz(dev)

@@ -31,6 +31,7 @@ import numpy as np
 from .camera import Intrinsics, project
 from .config import RefineConfig
 from .fit import HandPoints, SkinDistance, capsule_distance
+from .kernels import add_joint_twists, jacobian_rows, silhouette_rows
 from .model import (ANGLE_INDEX, FINGERS, FOREARM_BONE, LABELS, N_BONES, WRIST_ANGLES,
                     HandModel, Kinematics, Pose, euler_to_matrix, matrix_to_euler)
 from .chains import FingerChains
@@ -97,6 +98,10 @@ class FrameData:
         table[lab[sv, su]] = np.stack([su + u0, sv + v0], 1)
         return cls(points=pts, dense=even(cls.dense_points), mask=mask, depth_mm=hand.depth_mm, K=K,
                    box=box, labels=lab, table=table)
+
+    @property
+    def box_array(self) -> np.ndarray:
+        return np.asarray(self.box, np.int64)
 
     def nearest(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The nearest hand pixel (N, 2) (u, v) of pixels (u, v) (ints)."""
@@ -178,7 +183,8 @@ class PoseRefiner:
         eye = np.eye(3)
         V[:, 0:3] = eye                                               # translation
         W[:, 3:6] = eye                                               # turn about the palm centre
-        V[:, 3:6] = -np.cross(eye, pose.palm_center)
+        cx, cy, cz = pose.palm_center
+        V[:, 3:6] = [[0.0, cz, -cy], [-cz, 0.0, cx], [cy, -cx, 0.0]]  # -e_k x c, written out
         ch, s, J, B = self.chains, self._sign, kin.joints, kin.bones
         RGM = euler_to_matrix(*pose.rotation) @ self._M
         # one row per (joint axis, parameter): axis, pivot, coupling factor; the bones it
@@ -194,12 +200,8 @@ class PoseRefiner:
             B[b0 + 1, :3, 0], B[b0 + 2, :3, 0],
             s * (RGM @ np.array([[-1.0, 0.0, 0.0], [0.0, np.sin(f), np.cos(f)]]).T).T])
         pivots = np.concatenate([jt[:, 0], jt[:, 0], jt[:, 1], jt[:, 1], jt[:, 2], J[[0, 0]]])
-        coef = self._joint_coef[:, None]
-        wa = coef * axes
-        va = -coef * np.cross(axes, pivots)
-        bones, params = self._joint_bones, self._joint_params
-        np.add.at(W, (bones, params), wa[self._joint_rows])
-        np.add.at(V, (bones, params), va[self._joint_rows])
+        add_joint_twists(W, V, self._joint_bones, self._joint_params, self._joint_rows,
+                         np.ascontiguousarray(axes), np.ascontiguousarray(pivots), self._joint_coef)
         return W, V
 
     def _joint_table(self) -> None:
@@ -227,16 +229,10 @@ class PoseRefiner:
     @staticmethod
     def _rows(W, V, bones, x, a):
         """Jacobian rows (N, N_PARAMS) of a . x for points ``x`` (N, 3) on ``bones`` (N,) and
-        fixed directions ``a`` (N, 3): a . (w x x + v) = w . (x x a) + v . a, each row's
-        6-vector (x x a, a) times its bone's stacked (w, v) (6, N_PARAMS). (No BLAS product:
-        its threads would spin on the core the renderer needs.)"""
-        c = np.empty((len(x), 6))
-        c[:, 0] = x[:, 1] * a[:, 2] - x[:, 2] * a[:, 1]              # x x a, written out
-        c[:, 1] = x[:, 2] * a[:, 0] - x[:, 0] * a[:, 2]
-        c[:, 2] = x[:, 0] * a[:, 1] - x[:, 1] * a[:, 0]
-        c[:, 3:] = a
-        T = np.concatenate([W, V], axis=2)                            # (N_BONES, N_PARAMS, 6)
-        return np.einsum("nk,njk->nj", c, np.take(T, bones, axis=0))
+        fixed directions ``a`` (N, 3): a . (w x x + v) = w . (x x a) + v . a
+        (tracker.kernels.jacobian_rows; no BLAS product: its threads would spin on the core
+        the renderer needs)."""
+        return jacobian_rows(W, V, bones, x, a)
 
     @staticmethod
     def _stack(blocks) -> tuple:
@@ -283,22 +279,7 @@ class PoseRefiner:
         blocks = []
         # data to model: each point to its nearest piece of skin, point to plane
         p = frame.points
-        sd, t = self.skin.finger_distance(p, kin)
-        k = np.argmin(np.abs(sd), 1)
-        n_idx = np.arange(len(p))
-        d_f = sd[n_idx, k]
-        rd, rn = self.skin.rigid_distance(p, kin)
-        r_best = np.argmin(np.abs(rd), 0)
-        d_r = rd[r_best, n_idx]
-        use_rigid = np.abs(d_r) < np.abs(d_f)
-        a, ab = self.skin.segments(kin)
-        c_axis = a[k] + t[n_idx, k, None] * ab[k]
-        nrm = p - c_axis
-        nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-9)
-        bone = 1 + k
-        resid = np.where(use_rigid, d_r, d_f)
-        nrm[use_rigid] = rn[r_best[use_rigid], n_idx[use_rigid]]
-        bone[use_rigid] = self._rigid_bones[r_best[use_rigid]]
+        resid, nrm, bone = self.skin.nearest(p, kin)
         q = p - resid[:, None] * nrm                                  # the nearest skin point
         # robust weights (Cauchy): points no piece explains (sensor noise, another object)
         # lose their pull
@@ -307,36 +288,17 @@ class PoseRefiner:
         blocks.append((bone, q, -nrm * w[:, None], resid * w))
         # the mean capped distance: unlike the median, fingers the model leaves out count
         e_data = float(np.mean(np.minimum(np.abs(resid), cfg.data_cap_m)))
-        # model to data: skin samples off the hand's silhouette, and in front of its surface
+        # model to data: skin samples off the hand's silhouette (toward the nearest hand
+        # pixel, in metres at their depth), and in front of its surface (free space)
         S, Sb = self._samples
-        x = np.einsum("nij,nj->ni", np.take(kin.bones[:, :3, :3], Sb, axis=0), S) + \
-            np.take(kin.bones[:, :3, 3], Sb, axis=0)
-        uv = project(x, K)
-        ui = np.clip(np.rint(uv[:, 0]).astype(int), 0, K.width - 1)
-        vi = np.clip(np.rint(uv[:, 1]).astype(int), 0, K.height - 1)
-        inside = (uv[:, 0] > -0.5) & (uv[:, 0] < K.width - 0.5) & (uv[:, 1] > -0.5) & \
-                 (uv[:, 1] < K.height - 0.5)
-        off = ~(inside & frame.mask[vi, ui])
-        d = -x[:, 2]
-        n_s = len(x)
-        if off.any():
-            tgt = frame.nearest(ui[off], vi[off]).astype(float)
-            s_uv = (uv[off] - tgt) * d[off, None] / np.array([K.fx, K.fy])   # pixels -> metres
-            xo, bo = x[off], Sb[off]
-            ws = np.sqrt(cfg.silhouette_weight / n_s)
-            # d(u d / fx) = dx + (x / d) dz, d(v d / fy) = -dy - (y / d) dz (d held fixed)
-            one, zero = np.full(len(xo), ws), np.zeros(len(xo))
-            blocks.append((bo, xo, np.stack([one, zero, ws * xo[:, 0] / d[off]], 1), s_uv[:, 0] * ws))
-            blocks.append((bo, xo, np.stack([zero, -one, -ws * xo[:, 1] / d[off]], 1), s_uv[:, 1] * ws))
-        d_obs = frame.depth_mm[vi, ui] * 1e-3
-        front = ~off & (d_obs > 0) & (d_obs > d + cfg.free_space_margin_m)
-        if front.any():
-            gap = d_obs[front] - cfg.free_space_margin_m - d[front]
-            wz = np.sqrt(cfg.free_space_weight / n_s)
-            up = np.zeros((int(front.sum()), 3))
-            up[:, 2] = wz                                             # d(-d) = dz
-            blocks.append((Sb[front], x[front], up, gap * wz))
-        off_share = float((off.sum() + front.sum()) / n_s)
+        n_s = len(S)
+        *rows, n_off, n_front = silhouette_rows(
+            kin.bones[:, :3, :3], kin.bones[:, :3, 3], S, Sb, K.fx, K.fy, K.cx, K.cy, K.width,
+            K.height, frame.mask, frame.depth_mm, frame.box_array, frame.labels, frame.table,
+            np.sqrt(cfg.silhouette_weight / n_s), np.sqrt(cfg.free_space_weight / n_s),
+            cfg.free_space_margin_m)
+        blocks.append(tuple(rows))
+        off_share = float((n_off + n_front) / n_s)
         # the detected fingertips
         if tips:
             wt = np.sqrt(cfg.tip_weight)
