@@ -8,7 +8,7 @@ import pytest
 
 from tracker.camera import Intrinsics, project
 from tracker.fit import region_points
-from tracker.kernels import jacobian_rows
+from tracker.kernels import capsule_group_distance, jacobian_rows
 from tracker.model import ANGLE_INDEX, N_BONES, HandModel, HandShape
 from tracker.refine import FrameData, PoseRefiner
 from tracker.render import Renderer
@@ -138,3 +138,17 @@ def test_chain_transforms_are_the_chains_matrix_products():
         assert np.abs(bones[1 + 3 * np.arange(5) + k, :3, :3] - R).max() < 1e-15
         p = p + R[:, :, 1] * model._lengths[:, k, None]
     assert np.abs(joints[1 + 4 * np.arange(5) + 3] - p).max() < 1e-15
+
+
+def test_group_and_grid_distances_are_the_numpy_ones(posed):
+    ref, _, kin, frame = posed
+    skin, p = ref.skin, frame.points
+    a, ab = skin.segments(kin)
+    got = capsule_group_distance(p, a, ab, skin.seg_len ** 2, skin.r0, skin.r1 - skin.r0, 3)
+    want = np.abs(skin.finger_distance(p, kin)[0]).reshape(len(p), 5, 3).min(2)
+    assert got.shape == (len(p), 5) and np.abs(got - want).max() < 1e-8
+    far = np.vstack([p, p[:20] + [0.0, 0.0, 0.5]])                   # beyond the grids: inf
+    got, want = skin.rigid_only_distance(far, kin), skin.rigid_distance(far, kin)[0]
+    assert np.isinf(got[:, -20:]).all() and np.array_equal(np.isinf(got), np.isinf(want))
+    fin = np.isfinite(want)
+    assert fin.sum() > 100 and np.abs(got[fin] - want[fin]).max() < 1e-12

@@ -27,7 +27,7 @@ from scipy.spatial import cKDTree
 
 from .camera import Intrinsics, backproject, project
 from .config import FitConfig
-from .kernels import nearest_skin
+from .kernels import grid_distances, nearest_skin
 from .model import FINGERS, FOREARM_BONE, LABELS, HandModel, HandShape, Kinematics, Pose
 
 
@@ -285,6 +285,12 @@ class SkinDistance:
             d[r], nl = grid.lookup((points - B[:3, 3]) @ B[:3, :3] / self.scale)
             n[r] = nl @ B[:3, :3].T
         return d * self.scale, n
+
+    def rigid_only_distance(self, points: np.ndarray, kin: Kinematics) -> np.ndarray:
+        """:meth:`rigid_distance`'s distances (R, N) alone (tracker.kernels)."""
+        B = kin.bones[[pc.bone for pc in self.rigid]]
+        return grid_distances(np.ascontiguousarray(points, float), B[:, :3, :3], B[:, :3, 3],
+                              float(self.scale), *self._grid_pack)
 
     def nearest(self, points: np.ndarray, kin: Kinematics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Each point's signed distance (N,) to the nearest piece of skin (a phalanx capsule

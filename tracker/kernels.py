@@ -229,3 +229,40 @@ def chain_transforms(base_R, base_p, lengths, flex, abd, bones, joints):
             bones[b, :3, 3] = p
             p = p + R[:, 1] * lengths[i, k]
         joints[1 + 4 * i + 3] = p
+
+
+@njit(cache=True, nogil=True)
+def grid_distances(points, rot, trans, scale, origin, step, shape, table, offset):
+    """Signed distance (R, N) of points (N, 3) to each rigid piece r (its grid, posed and
+    scaled as in :func:`nearest_skin`; inf beyond it): SkinDistance.rigid_distance's
+    distances."""
+    n_pts, n_rigid = points.shape[0], rot.shape[0]
+    out = np.empty((n_rigid, n_pts))
+    for n in range(n_pts):
+        for r in range(n_rigid):
+            qx, qy, qz = points[n, 0] - trans[r, 0], points[n, 1] - trans[r, 1], points[n, 2] - trans[r, 2]
+            lx = (qx * rot[r, 0, 0] + qy * rot[r, 1, 0] + qz * rot[r, 2, 0]) / scale
+            ly = (qx * rot[r, 0, 1] + qy * rot[r, 1, 1] + qz * rot[r, 2, 1]) / scale
+            lz = (qx * rot[r, 0, 2] + qy * rot[r, 1, 2] + qz * rot[r, 2, 2]) / scale
+            out[r, n] = _grid_lookup(lx, ly, lz, origin[r], step[r], shape[r], table, offset[r])[0] * scale
+    return out
+
+
+@njit(cache=True, nogil=True)
+def capsule_group_distance(points, a, ab, l2, r0, dr, group):
+    """Unsigned distance (N, S // group) of points (N, 3) to each group of ``group``
+    consecutive tapered capsules (as in :func:`nearest_skin`; a candidate finger's phalanges):
+    the nearest of the group's surfaces."""
+    n_pts, n_groups = points.shape[0], a.shape[0] // group
+    out = np.empty((n_pts, n_groups))
+    for n in range(n_pts):
+        px, py, pz = points[n, 0], points[n, 1], points[n, 2]
+        for g in range(n_groups):
+            best = np.inf
+            for s in range(g * group, (g + 1) * group):
+                qx, qy, qz = px - a[s, 0], py - a[s, 1], pz - a[s, 2]
+                t = min(max((qx * ab[s, 0] + qy * ab[s, 1] + qz * ab[s, 2]) / l2[s], 0.0), 1.0)
+                ex, ey, ez = qx - t * ab[s, 0], qy - t * ab[s, 1], qz - t * ab[s, 2]
+                best = min(best, abs(np.sqrt(ex * ex + ey * ey + ez * ez) - (r0[s] + t * dr[s])))
+            out[n, g] = best
+    return out

@@ -31,7 +31,7 @@ import numpy as np
 from .camera import Intrinsics, project
 from .config import RefineConfig
 from .fit import HandPoints, SkinDistance, capsule_distance
-from .kernels import add_joint_twists, jacobian_rows, silhouette_rows
+from .kernels import add_joint_twists, capsule_group_distance, jacobian_rows, silhouette_rows
 from .model import (ANGLE_INDEX, FINGERS, FOREARM_BONE, LABELS, N_BONES, WRIST_ANGLES,
                     HandModel, Kinematics, Pose, euler_to_matrix, matrix_to_euler)
 from .chains import FingerChains
@@ -398,11 +398,12 @@ class PoseRefiner:
         kin = self.model.forward(pose)
         p = frame.dense
         cap = cfg.data_cap_m
-        d_rigid = np.abs(self.skin.rigid_distance(p, kin)[0])
+        d_rigid = np.abs(self.skin.rigid_only_distance(p, kin))
         # the forearm's points say nothing of the fingers and would drown them out
         on_forearm = d_rigid[self._rigid_bones.tolist().index(FOREARM_BONE)] < d_rigid.min(0) + 1e-9
         p, d_rigid = p[~on_forearm], d_rigid.min(0)[~on_forearm]
-        d_fing = np.abs(self.skin.finger_distance(p, kin)[0]).reshape(len(p), 5, 3).min(2)   # (N, 5)
+        sk = self.skin
+        d_fing = capsule_group_distance(p, *sk.segments(kin), sk.seg_len ** 2, sk.r0, sk.r1 - sk.r0, 3)   # (N, 5)
         # the nearest skin other than each finger
         # (for the nearest finger, the second nearest)
         two = np.partition(d_fing, 1, axis=1)
@@ -421,18 +422,11 @@ class PoseRefiner:
         ab = ab / np.maximum(ln, 1e-12) * seg                         # the distal axis ends short
         r0 = self.skin.r0.reshape(5, 1, 3)
         r1 = self.skin.r1.reshape(5, 1, 3)
-        # the (3 5 B) candidate capsules, a phalanx's together, about the palm centre
-        c = pose.palm_center
-        seg_first = (2, 0, 1, 3)                                      # (3, 5, B, 3)
-
-        def flat(x):                                                  # (5, B|1, 3) -> (3 5 B,)
-            return np.broadcast_to(x.transpose(2, 0, 1), (3, 5, B)).ravel()
-
-        dist, _ = capsule_distance(p - c, (a - c).transpose(seg_first).reshape(-1, 3),
-                                   ab.transpose(seg_first).reshape(-1, 3), flat(seg[..., 0] ** 2),
-                                   flat(r0), flat(r1 - r0))
-        dist = np.abs(dist).reshape(len(p), 3, 5 * B)
-        d_cand = np.minimum(np.minimum(dist[:, 0], dist[:, 1]), dist[:, 2]).reshape(len(p), 5, B)
+        # the (5 B 3) candidate capsules, a candidate finger's three together
+        d_cand = capsule_group_distance(p, a.reshape(-1, 3), ab.reshape(-1, 3),
+                                        np.broadcast_to(seg[..., 0] ** 2, (5, B, 3)).ravel(),
+                                        np.broadcast_to(r0, (5, B, 3)).ravel(),
+                                        np.broadcast_to(r1 - r0, (5, B, 3)).ravel(), 3).reshape(len(p), 5, B)
         data = np.minimum(np.minimum(d_cand, others[:, :, None]), cap).mean(0) / cfg.score_scales[0]
         # the candidate fingers' axis points off the hand, or in front of what is seen there
         ts = np.linspace(0.25, 1.0, 4)
