@@ -134,6 +134,18 @@ _setup_main() {
         echo "$want" >>"$stamp"
         _say "done"
     fi
+
+    # ---- 3. the tracker's compiled loops ---------------------------------------
+    # numba compiles tracker/kernels.py at its first use (about 15 s) and caches the result
+    # in tracker/__pycache__: do it now, once, and again whenever kernels.py is newer
+    local cached
+    cached="$(ls -t tracker/__pycache__/kernels.*.nbi 2>/dev/null | head -n1 || true)"
+    if [[ -z "$cached" || tracker/kernels.py -nt "$cached" ]]; then
+        _say "compiling the tracker's inner loops (once, about 15 s)"
+        if ! PYOPENGL_PLATFORM="${PYOPENGL_PLATFORM:-egl}" .venv/bin/python -m tracker.warmup >&2; then
+            _say "warning: the warm-up failed; the tracker will compile its loops at its first frame"
+        fi
+    fi
 }
 
 _setup_main "$@"

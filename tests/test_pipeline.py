@@ -406,8 +406,9 @@ def test_a_real_hand_held_still_keeps_its_fingertips():
     annotated tips stayed within 15 px on one machine and 45 % on another. The loop is chaotic
     at the level of rounding (the same code kept 95 % on one machine, 74 % on another), so
     both showings count: with the motion's prediction refined and the detected tips held in
-    the image, 92 % still and 83 % sliding here (restarts 1 and 2: frame 3's start has its
-    model forearm turned from the detected one by more than the cut test allows)."""
+    the image, 92 % still and 83 % sliding on one build, 86.5 % and 79 % on the same method
+    with its inner loops compiled (restarts 1 and 2: frame 3's start has its model forearm
+    turned from the detected one by more than the cut test allows)."""
     from tests.conftest import REAL_DATA
     from tracker.bench_real import held_still
 
