@@ -110,8 +110,7 @@ class FingerChains:
     def angles_of(self, free: np.ndarray, angles: np.ndarray) -> np.ndarray:
         """Write free angles (5, 3) into a 21-angle vector and apply the coupling."""
         out = np.array(angles, float, copy=True)
-        for i in range(5):
-            out[self.free[i]] = free[i]
+        out[self.free] = free
         return apply_coupling(out, self.model.table)
 
     def free_of(self, angles: np.ndarray) -> np.ndarray:

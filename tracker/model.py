@@ -38,6 +38,7 @@ JOINT_NAMES = ("wrist",) + tuple(f"{f}_{j}" for f in FINGERS for j in _JOINTS_OF
 FOREARM_BONE = 1 + 3 * len(FINGERS)
 N_BONES = FOREARM_BONE + 1
 _MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])
+_TIP_JOINTS = [JOINT_NAMES.index(f"{f}_tip") for f in FINGERS]   # Kinematics.fingertips
 
 
 @dataclass(frozen=True)
@@ -280,7 +281,7 @@ class Kinematics:
     @property
     def fingertips(self) -> np.ndarray:
         """(5, 3) model fingertips, FINGERS order."""
-        return self.joints[[JOINT_NAMES.index(f"{f}_tip") for f in FINGERS]]
+        return self.joints[_TIP_JOINTS]
 
 
 @dataclass
