@@ -275,7 +275,7 @@ class RefineConfig:
     #: hand, and of the distance of the model's tips to named ones (m)
     data_cap_m: float = 0.015
     score_scales: tuple = (0.003, 0.05, 0.01)
-    #: a start's per-finger search (PoseRefiner.finger_search): the MCP and PIP flexions tried
+    #: a start's per-finger search (tracker.finger_search): the MCP and PIP flexions tried
     #: for each of the four fingers (degrees), and the thumb's CMC flexion, CMC abduction and
     #: MCP flexion
     search_grid_deg: tuple = (0.0, 30.0, 60.0, 90.0)

@@ -30,11 +30,12 @@ import numpy as np
 
 from .camera import Intrinsics, project
 from .config import RefineConfig
-from .fit import HandPoints, SkinDistance, capsule_distance
-from .kernels import add_joint_twists, capsule_group_distance, jacobian_rows, silhouette_rows
+from .fit import HandPoints, SkinDistance
+from .kernels import add_joint_twists, jacobian_rows, silhouette_rows
 from .model import (ANGLE_INDEX, FINGERS, FOREARM_BONE, LABELS, N_BONES, WRIST_ANGLES,
                     HandModel, Kinematics, Pose, euler_to_matrix, matrix_to_euler)
 from .chains import FingerChains
+from .finger_search import FingerSearch
 
 #: parameter layout: translation (3), rotation increment (3), free finger angles (5 x 3:
 #: flex0, abd0, flex1), wrist (flex, dev)
@@ -149,8 +150,8 @@ class PoseRefiner:
         self._wrist_lo = np.radians(t.lower_deg[self._wrist_idx])
         self._wrist_hi = np.radians(t.upper_deg[self._wrist_idx])
         self._samples = self._skin_samples(config.silhouette_samples)
-        self._grid = None                       # finger_search's grid (built at first use)
         self._joint_table()
+        self._search = FingerSearch(model, config, self.skin, self.chains)
         self._rigid_bones = np.array([pc.bone for pc in self.skin.rigid])
         m = config.max_step
         self._max_step = np.concatenate([np.full(3, m[0]), np.full(3, m[1]), np.full(15, m[2]),
@@ -383,86 +384,10 @@ class PoseRefiner:
 
     # ---- each finger on a coarse grid (starts)
     def finger_search(self, pose: Pose, frame: FrameData, held: list[str] | tuple = ()) -> Pose:
-        """Each finger tried at the flexions of a coarse grid (RefineConfig.search_grid_deg),
-        the others held, and set to the one that explains the frame best; the fingers named in
-        ``held`` are left as they are.
-
-        The local refinement cannot fold a finger that a start left straight (a folded
-        finger's data lie in front of the palm, far from the straight model finger), nor
-        unfold one; on a grid the fingers are searched one at a time, all five at once in
-        numpy. A candidate's cost: the mean capped distance of the hand's points to the skin
-        with the finger so, plus the share of the finger's axis points that lie off the hand
-        or in front of its surface.
-        """
-        cfg, K, ch = self.cfg, frame.K, self.chains
-        kin = self.model.forward(pose)
-        p = frame.dense
-        cap = cfg.data_cap_m
-        d_rigid = np.abs(self.skin.rigid_only_distance(p, kin))
-        # the forearm's points say nothing of the fingers and would drown them out
-        on_forearm = d_rigid[self._rigid_bones.tolist().index(FOREARM_BONE)] < d_rigid.min(0) + 1e-9
-        p, d_rigid = p[~on_forearm], d_rigid.min(0)[~on_forearm]
-        sk = self.skin
-        d_fing = capsule_group_distance(p, *sk.segments(kin), sk.seg_len ** 2, sk.r0, sk.r1 - sk.r0, 3)   # (N, 5)
-        # the nearest skin other than each finger
-        # (for the nearest finger, the second nearest)
-        two = np.partition(d_fing, 1, axis=1)
-        mine = np.arange(5) == np.argmin(d_fing, axis=1)[:, None]
-        others = np.minimum(d_rigid[:, None], np.where(mine, two[:, 1:2], two[:, :1]))
-        free0 = ch.free_of(pose.angles)
-        grid = self._search_grid(free0)                              # (5, B, 3)
-        B = grid.shape[1]
-        J = ch.joints(grid)                                           # (5, B, 4, 3), right hand
-        RGM = euler_to_matrix(*pose.rotation) @ self._M
-        Jc = J @ RGM.T + pose.palm_center                             # camera frame
-        a, b = Jc[:, :, :3], Jc[:, :, 1:]
-        ab = b - a
-        ln = np.linalg.norm(ab, axis=-1, keepdims=True)
-        seg = self.skin.seg_len.reshape(5, 1, 3, 1)
-        ab = ab / np.maximum(ln, 1e-12) * seg                         # the distal axis ends short
-        r0 = self.skin.r0.reshape(5, 1, 3)
-        r1 = self.skin.r1.reshape(5, 1, 3)
-        # the (5 B 3) candidate capsules, a candidate finger's three together
-        d_cand = capsule_group_distance(p, a.reshape(-1, 3), ab.reshape(-1, 3),
-                                        np.broadcast_to(seg[..., 0] ** 2, (5, B, 3)).ravel(),
-                                        np.broadcast_to(r0, (5, B, 3)).ravel(),
-                                        np.broadcast_to(r1 - r0, (5, B, 3)).ravel(), 3).reshape(len(p), 5, B)
-        data = np.minimum(np.minimum(d_cand, others[:, :, None]), cap).mean(0) / cfg.score_scales[0]
-        # the candidate fingers' axis points off the hand, or in front of what is seen there
-        ts = np.linspace(0.25, 1.0, 4)
-        X = (a[:, :, :, None] + ts[:, None] * ab[:, :, :, None]).reshape(5, B, -1, 3)
-        uv = project(X, K)
-        ui = np.rint(uv[..., 0]).astype(int)
-        vi = np.rint(uv[..., 1]).astype(int)
-        inside = (ui >= 0) & (ui < K.width) & (vi >= 0) & (vi < K.height)
-        ui, vi = np.clip(ui, 0, K.width - 1), np.clip(vi, 0, K.height - 1)
-        off = ~(inside & frame.mask[vi, ui])
-        d_obs = frame.depth_mm[vi, ui] * 1e-3
-        front = ~off & (d_obs > 0) & (d_obs > -X[..., 2] + cfg.free_space_margin_m)
-        cost = data + (off | front).mean(-1) / cfg.score_scales[1]
-        best = np.argmin(cost, axis=1)
-        best[[FINGERS.index(f) for f in held]] = 0                   # grid[:, 0]: as they are
-        out = pose.copy()
-        out.angles = ch.angles_of(grid[np.arange(5), best], pose.angles)
-        return out
-
-    def _search_grid(self, free0: np.ndarray) -> np.ndarray:
-        """Candidate free angles (5, B, 3) of the five fingers: the current ones, and each
-        finger's grid of flexions (RefineConfig.search_grid_deg; the thumb's of
-        search_thumb_deg with its abduction), inside the limits."""
-        ch, cfg = self.chains, self.cfg
-        if self._grid is None:          # the grid's fixed values; NaN: the current angle
-            fl = np.radians(np.asarray(cfg.search_grid_deg, float))
-            f0, f1 = np.meshgrid(fl, fl, indexing="ij")
-            th = [np.radians(np.asarray(v, float)) for v in cfg.search_thumb_deg]
-            t0, ta, t1 = np.meshgrid(*th, indexing="ij")
-            grid = np.full((5, max(f0.size, t0.size) + 1, 3), np.nan)
-            grid[1:, 1:1 + f0.size, 0] = f0.ravel()
-            grid[1:, 1:1 + f0.size, 2] = f1.ravel()
-            grid[0, 1:1 + t0.size] = np.stack([t0.ravel(), ta.ravel(), t1.ravel()], 1)
-            self._grid = grid
-        grid = np.where(np.isnan(self._grid), free0[:, None], self._grid)
-        return np.clip(grid, ch.lo[:, None], ch.hi[:, None])
+        """Each finger tried at the flexions of a coarse grid, the others held, and set to the
+        one that explains the frame best; the fingers named in ``held`` are left as they are
+        (tracker.finger_search)."""
+        return self._search(pose, frame, held)
 
     # ---- the solver
     def score(self, res: RefineResult, tips: dict | None = None) -> float:
