@@ -13,7 +13,8 @@ from tracker.io import RecordingReader
 from tracker.model import ANGLE_NAMES, FINGER_ANGLE_INDEX, FINGERS, HandModel, HandShape, Pose, euler_to_matrix
 from tracker.pipeline import Tracker
 from tracker.chains import FingerChains
-from tracker.pose import PoseEstimator, palm_normal, palm_plane_inliers, rotation_from_vectors
+from tracker.palm import palm_normal, palm_plane_inliers, rotation_from_vectors
+from tracker.pose import PoseEstimator
 from tracker.render import Renderer
 from tracker.synth import BACKGROUND_MM, KinectNoise, render_sequence, sequence_poses
 
