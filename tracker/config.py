@@ -160,7 +160,7 @@ class PoseConfig:
     #: fewest palm points for the PCA of v_n, and middle-finger pixels for v_t^-
     min_palm_points: int = 30
     min_middle_pixels: int = 15
-    #: "ours": the palm plane by RANSAC (pose.palm_plane_inliers): inlier distance (m; 0 =
+    #: "ours": the palm plane by RANSAC (palm.palm_plane_inliers): inlier distance (m; 0 =
     #: all palm points), hypotheses, the weight of points behind the plane, and how many
     #: points score the hypotheses
     palm_ransac_m: float = 0.004
