@@ -40,7 +40,6 @@ class FingerSearch:
     def __init__(self, model: HandModel, config: RefineConfig, skin: SkinDistance, chains: FingerChains):
         self.model, self.cfg, self.skin, self.chains = model, config, skin, chains
         self._M = np.diag([-1.0, 1.0, 1.0]) if model.mirrored else np.eye(3)
-        self._rigid_bones = np.array([pc.bone for pc in skin.rigid])
         self._grid = None                       # the grid's fixed values (built at first use)
 
     def __call__(self, pose: Pose, frame: FrameData, held: list[str] | tuple = ()) -> Pose:
@@ -61,7 +60,7 @@ class FingerSearch:
         cap = cfg.data_cap_m
         d_rigid = np.abs(self.skin.rigid_only_distance(p, kin))
         # the forearm's points say nothing of the fingers and would drown them out
-        on_forearm = d_rigid[self._rigid_bones.tolist().index(FOREARM_BONE)] < d_rigid.min(0) + 1e-9
+        on_forearm = d_rigid[self.skin.rigid_bones.tolist().index(FOREARM_BONE)] < d_rigid.min(0) + 1e-9
         p, d_rigid = p[~on_forearm], d_rigid.min(0)[~on_forearm]
         sk = self.skin
         d_fing = capsule_group_distance(p, *sk.segments(kin), sk.seg_len ** 2, sk.r0, sk.r1 - sk.r0, 3)   # (N, 5)

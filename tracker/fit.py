@@ -258,7 +258,7 @@ class SkinDistance:
         self.seg_len = self.seg_len.ravel()
         # the rigid pieces' grids, packed for tracker.kernels.nearest_skin
         g = self.grids
-        self._rigid_bones = np.array([pc.bone for pc in self.rigid], np.int64)
+        self.rigid_bones = np.array([pc.bone for pc in self.rigid], np.int64)   # of self.rigid
         self._grid_pack = (np.array([x.origin for x in g]), np.array([x.step for x in g], float),
                            np.array([x.shape for x in g], np.int64),
                            np.ascontiguousarray(np.vstack([x._table for x in g])),
@@ -288,7 +288,7 @@ class SkinDistance:
 
     def rigid_only_distance(self, points: np.ndarray, kin: Kinematics) -> np.ndarray:
         """:meth:`rigid_distance`'s distances (R, N) alone (tracker.kernels)."""
-        B = kin.bones[[pc.bone for pc in self.rigid]]
+        B = kin.bones[self.rigid_bones]
         return grid_distances(np.ascontiguousarray(points, float), B[:, :3, :3], B[:, :3, 3],
                               float(self.scale), *self._grid_pack)
 
@@ -298,10 +298,10 @@ class SkinDistance:
         and that piece's bone (N,): :meth:`finger_distance` and :meth:`rigid_distance`'s
         nearest, in one compiled loop (tracker.kernels)."""
         a, ab = self.segments(kin)
-        B = kin.bones[[pc.bone for pc in self.rigid]]
+        B = kin.bones[self.rigid_bones]
         return nearest_skin(np.ascontiguousarray(points, float), a, ab, self.seg_len ** 2, self.r0,
                             self.r1 - self.r0, B[:, :3, :3], B[:, :3, 3], float(self.scale),
-                            *self._grid_pack, self._rigid_bones)
+                            *self._grid_pack, self.rigid_bones)
 
     def distance(self, points: np.ndarray, pose: Pose, kin: Kinematics | None = None) -> np.ndarray:
         """Unsigned distance (N,) of points (N, 3) to the posed skin."""

@@ -109,6 +109,8 @@ def silhouette_rows(rot, trans, samples, sample_bones, fx, fy, cx, cy, width, he
     xs = np.empty((n_s, 3))
     us = np.empty(n_s)
     vs = np.empty(n_s)
+    pix = np.empty((n_s, 2), np.int64)           # (u, v) of each sample's pixel, in the image
+    seen = np.empty(n_s)                         # the reading there (m), for the free space
     status = np.zeros(n_s, np.int8)              # 0 on the hand, 1 off it, 2 in front of it
     n_off = n_front = 0
     u0, v0, u1, v1 = box[0], box[1], box[2], box[3]
@@ -124,13 +126,14 @@ def silhouette_rows(rot, trans, samples, sample_bones, fx, fy, cx, cy, width, he
         xs[i, 0], xs[i, 1], xs[i, 2], us[i], vs[i] = x, y, z, u, v
         ui = min(max(int(np.rint(u)) if np.isfinite(u) else 0, 0), width - 1)
         vi = min(max(int(np.rint(v)) if np.isfinite(v) else 0, 0), height - 1)
+        pix[i, 0], pix[i, 1] = ui, vi
         inside = u > -0.5 and u < width - 0.5 and v > -0.5 and v < height - 0.5
         if not (inside and mask[vi, ui]):
             status[i] = 1
             n_off += 1
         else:
-            seen = depth_mm[vi, ui] * 1e-3
-            if seen > 0 and seen > d + margin_m:
+            seen[i] = depth_mm[vi, ui] * 1e-3
+            if seen[i] > 0 and seen[i] > d + margin_m:
                 status[i] = 2
                 n_front += 1
     n_rows = 2 * n_off + n_front
@@ -143,8 +146,7 @@ def silhouette_rows(rot, trans, samples, sample_bones, fx, fy, cx, cy, width, he
         b = sample_bones[i]
         d = -xs[i, 2]
         if status[i] == 1:
-            ui = min(max(int(np.rint(us[i])) if np.isfinite(us[i]) else 0, 0), width - 1)
-            vi = min(max(int(np.rint(vs[i])) if np.isfinite(vs[i]) else 0, 0), height - 1)
+            ui, vi = pix[i, 0], pix[i, 1]
             lab = labels[min(max(vi, v0), v1 - 1) - v0, min(max(ui, u0), u1 - 1) - u0]
             tu, tv = table[lab, 0], table[lab, 1]
             # pixels -> metres at the sample's depth; d(u d / fx) = dx + (x / d) dz,
@@ -158,12 +160,10 @@ def silhouette_rows(rot, trans, samples, sample_bones, fx, fy, cx, cy, width, he
             j += 1
         elif status[i] == 2:
             row = 2 * n_off + jf
-            ui = min(max(int(np.rint(us[i])), 0), width - 1)
-            vi = min(max(int(np.rint(vs[i])), 0), height - 1)
             rb[row] = b
             rx[row, 0], rx[row, 1], rx[row, 2] = xs[i, 0], xs[i, 1], xs[i, 2]
             ra[row, 2] = w_free                                       # d(-d) = dz
-            rr[row] = (depth_mm[vi, ui] * 1e-3 - margin_m - d) * w_free
+            rr[row] = (seen[i] - margin_m - d) * w_free
             jf += 1
     return rb, rx, ra, rr, n_off, n_front
 

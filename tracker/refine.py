@@ -57,7 +57,7 @@ class FrameData:
     mask: np.ndarray            # (H, W) bool, the hand's pixels
     depth_mm: np.ndarray        # (H, W) float32, the hand's readings (0 elsewhere)
     K: Intrinsics
-    box: tuple                  # (u0, v0, u1, v1): the window of the nearest-pixel labels
+    box: np.ndarray             # (4,) int: u0, v0, u1, v1, the window of the nearest-pixel labels
     labels: np.ndarray          # (v1 - v0, u1 - u0) the distance transform's nearest-pixel label
     table: np.ndarray           # (L, 2) (u, v) of each label's hand pixel
 
@@ -89,7 +89,8 @@ class FrameData:
         H, W = mask.shape
         v, u = hand.pixels.T
         m = cls.margin_px
-        box = (max(0, u.min() - m), max(0, v.min() - m), min(W, u.max() + m + 1), min(H, v.max() + m + 1))
+        box = np.array([max(0, u.min() - m), max(0, v.min() - m), min(W, u.max() + m + 1),
+                        min(H, v.max() + m + 1)], np.int64)
         u0, v0, u1, v1 = box
         sub = mask[v0:v1, u0:u1]
         _, lab = cv2.distanceTransformWithLabels((~sub).astype(np.uint8), cv2.DIST_L2, 3,
@@ -99,10 +100,6 @@ class FrameData:
         table[lab[sv, su]] = np.stack([su + u0, sv + v0], 1)
         return cls(points=pts, dense=even(cls.dense_points), mask=mask, depth_mm=hand.depth_mm, K=K,
                    box=box, labels=lab, table=table)
-
-    @property
-    def box_array(self) -> np.ndarray:
-        return np.asarray(self.box, np.int64)
 
     def nearest(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The nearest hand pixel (N, 2) (u, v) of pixels (u, v) (ints)."""
@@ -152,7 +149,6 @@ class PoseRefiner:
         self._samples = self._skin_samples(config.silhouette_samples)
         self._joint_table()
         self._search = FingerSearch(model, config, self.skin, self.chains)
-        self._rigid_bones = np.array([pc.bone for pc in self.skin.rigid])
         m = config.max_step
         self._max_step = np.concatenate([np.full(3, m[0]), np.full(3, m[1]), np.full(15, m[2]),
                                          np.full(2, m[3])])
@@ -295,7 +291,7 @@ class PoseRefiner:
         n_s = len(S)
         *rows, n_off, n_front = silhouette_rows(
             kin.bones[:, :3, :3], kin.bones[:, :3, 3], S, Sb, K.fx, K.fy, K.cx, K.cy, K.width,
-            K.height, frame.mask, frame.depth_mm, frame.box_array, frame.labels, frame.table,
+            K.height, frame.mask, frame.depth_mm, frame.box, frame.labels, frame.table,
             np.sqrt(cfg.silhouette_weight / n_s), np.sqrt(cfg.free_space_weight / n_s),
             cfg.free_space_margin_m)
         blocks.append(tuple(rows))
