@@ -409,7 +409,9 @@ def test_a_real_hand_held_still_keeps_its_fingertips():
     both showings count: with the motion's prediction refined and the detected tips held in
     the image, 92 % still and 83 % sliding on one build, 86.5 % and 79 % on the same method
     with its inner loops compiled (restarts 1 and 2: frame 3's start has its model forearm
-    turned from the detected one by more than the cut test allows)."""
+    turned from the detected one by more than the cut test allows). The cut test now needs
+    both detected directions of the forearm to turn (PoseEstimator.forearm_turn): 86.5 % and
+    80.5 %, no restarts."""
     from tests.conftest import REAL_DATA
     from tracker.bench_real import held_still
 

@@ -463,7 +463,7 @@ class Tracker:
         cfg = self.config
         if np.linalg.norm(det.palm_center - ref.palm_center) > cfg.restart_jump_m:
             return True
-        turn = self.estimator.forearm_turn(det, ref)
+        turn = self.estimator.forearm_turn(det, ref, both=True)
         return turn is not None and abs(turn) > np.radians(cfg.restart_turn_deg)
 
     def _predicted(self) -> Pose:

@@ -355,7 +355,7 @@ class PoseEstimator:
             axis = (axis * self._mirror) @ B[:3, :3].T + B[:3, 3]
         return axis
 
-    def forearm_turn(self, det, pose: Pose, min_share: float = 0.35) -> float | None:
+    def forearm_turn(self, det, pose: Pose, min_share: float = 0.35, both: bool = False) -> float | None:
         """The angle (rad, wrapped to +-pi) from the image direction of ``pose``'s model forearm
         (tilted, and bent at the wrist, as the pose says) to the detected forearm's.
 
@@ -363,6 +363,13 @@ class PoseEstimator:
         end-on that its image is under ``min_share`` of its length (its direction is then
         noise). The image angle of the forearm is not rz: a palm tilted by 40 deg turns it by
         50 to 65 deg from rz, which a comparison with rz takes for a cut in the video.
+
+        ``both``: the smaller of the turns to the two detected directions, the forearm pixels'
+        principal axis (:func:`forearm_axis`) and the detector's palm-to-forearm direction. A
+        turn of the hand turns both. Where the forearm's pixels are few or not a clean strip
+        the two disagree (frame 2 of sr305-open-hand, a short stub of forearm: by 62 deg), and
+        the restart test, with the axis alone, took a start whose model forearm lay between
+        them for a cut on 21 of the next 29 frames of that hand held still.
         """
         if det.forearm_dir is None:
             return None
@@ -372,8 +379,10 @@ class PoseEstimator:
         depth = -ends[:, 2].mean()
         if depth <= 0 or np.linalg.norm(d) < min_share * self.K.fx * np.linalg.norm(ends[1] - ends[0]) / depth:
             return None
-        du, dv = -self._forearm_axis(det)
-        return float(np.angle(np.exp(1j * (np.arctan2(-du, -dv) - np.arctan2(-d[0], -d[1])))))
+        axes = [self._forearm_axis(det)] + ([np.asarray(det.forearm_dir, float)] if both else [])
+        turns = [float(np.angle(np.exp(1j * (np.arctan2(du, dv) - np.arctan2(-d[0], -d[1])))))
+                 for du, dv in axes]
+        return min(turns, key=abs)
 
     def refine_palm(self, pose: Pose, palm_points: np.ndarray) -> Pose:
         """Beyond the paper: point-to-plane ICP of the model palm (and wrist) onto the palm points.
