@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tracker.clean import drop_flying_pixels, neighbour_support
+from tracker.clean import drop_flying_pixels, neighbour_support, reduce_depth
 from tracker.config import CleanConfig
 from tracker.model import HandModel
 from tracker.noise import ToFNoise
@@ -73,3 +73,37 @@ def test_tof_flying_pixels_around_a_hand_mostly_go():
     assert off.sum() > 200
     assert np.mean(out[off] == 0) > 0.6                      # most flying readings dropped
     assert np.mean(out[on] > 0) > 0.99                       # the hand's readings kept
+
+
+def test_binning_halves_the_noise_of_a_surface_and_keeps_its_edges():
+    rng = np.random.default_rng(3)
+    d = np.full((200, 240), 1200.0, np.float32)              # a wall at 1.2 m
+    d[50:150, 61:181] = 600.0                                # a plate, its left edge mid-block
+    d[10:14, 10:14] = 0.0                                    # a hole
+    sigma = 1.5
+    noisy = d + rng.standard_normal(d.shape).astype(np.float32) * sigma * (d > 0)
+    out = reduce_depth(noisy, 2, FX, CleanConfig(min_support=0))
+    assert out.shape == (100, 120) and out.dtype == np.float32
+    inner = out[30:70, 35:85] - 600.0                        # inside the plate
+    assert abs(inner.std() / (sigma / 2) - 1.0) < 0.1        # 4 readings a block: sigma / 2
+    assert abs(inner.mean()) < 0.05
+    # a block across the plate's edge takes its first pixel's surface only (no 900 mm mix),
+    # and the silhouette is where subsampling puts it
+    assert np.array_equal(np.abs(out - 600.0) < 10.0, np.abs(noisy[::2, ::2] - 600.0) < 10.0)
+    assert np.all((np.abs(out - 600.0) < 10.0) | (np.abs(out - 1200.0) < 10.0) | (out == 0))
+    assert (out[5:7, 5:7] == 0).all()                        # the hole's blocks stay holes
+    assert np.array_equal(reduce_depth(noisy, 1, FX), noisy)
+
+
+def test_reducing_a_frame_drops_mixed_readings_before_binning():
+    d = np.full((40, 40), 800.0, np.float32)
+    d[10:30, 10:30] = 500.0
+    # a flying column (mixed readings, each at its own depth between the two surfaces), the
+    # first pixels of their blocks: binned as they are, they stay
+    d[10:30, 8] = np.resize([560.0, 640.0, 720.0], 20)
+    kept = reduce_depth(d, 2, FX, CleanConfig(min_support=0))[5:15, 4]
+    assert np.all((kept > 550.0) & (kept < 730.0))
+    out = reduce_depth(d, 2, FX)
+    assert out.shape == (20, 20)
+    assert not np.any((out > 510.0) & (out < 790.0))         # dropped first: no block keeps them
+    assert np.array_equal(reduce_depth(d, 2, FX, CleanConfig(bin=False)), d[::2, ::2])

@@ -411,7 +411,10 @@ def test_a_real_hand_held_still_keeps_its_fingertips():
     with its inner loops compiled (restarts 1 and 2: frame 3's start has its model forearm
     turned from the detected one by more than the cut test allows). The cut test now needs
     both detected directions of the forearm to turn (PoseEstimator.forearm_turn): 86.5 % and
-    80.5 %, no restarts."""
+    80.5 %, no restarts. With the SR305's 640 x 480 frames binned to 320 x 240
+    (tracker.clean.reduce_depth) instead of subsampled: 88 % and 85.5 %, no restarts (with
+    the forearm's principal axis alone, frame 7 sliding restarted on every other frame, the
+    axis swinging by 74 deg between frames of a body's edge beside the forearm)."""
     from tests.conftest import REAL_DATA
     from tracker.bench_real import held_still
 

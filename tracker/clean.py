@@ -17,6 +17,15 @@ rarely agree with it. :func:`drop_flying_pixels` keeps a reading when at least
     tolerance = max(min_tolerance_mm, slope * z / fx)        (z / fx: the footprint, mm)
 
 so that surfaces turned up to atan(slope) from the ray keep their readings.
+
+A frame wider than the tracker's working width is reduced by a whole factor (a 512 x 424
+time-of-flight frame to 256 x 212, a 640 x 480 one to 320 x 240). Subsampling kept one
+reading of each block and threw the other three away. :func:`reduce_depth` bins instead:
+each working pixel is the mean of its block's readings that lie on the surface of the one
+subsampling keeps (within the tolerance above), or none when that reading is a mixed one
+(judged at the input's resolution, where a mixed reading is a single pixel). On one surface
+that halves the range noise of a 2 x 2 block; at a depth edge the other surface's readings
+are left out, so the silhouette stays where subsampling put it.
 """
 
 from __future__ import annotations
@@ -54,7 +63,52 @@ def drop_flying_pixels(depth_mm: np.ndarray, fx: float, config: CleanConfig = Cl
     if config.min_support <= 0:
         return d
     f = d.astype(np.float32)
-    tol = np.maximum(np.float32(config.min_tolerance_mm), np.float32(config.slope / fx) * f)
+    tol = _tolerance_mm(f, fx, config)
     out = d.copy()
     out[(f > 0) & (neighbour_support(f, tol) < config.min_support)] = 0
     return out
+
+
+def _tolerance_mm(depth_mm: np.ndarray, fx: float, config: CleanConfig) -> np.ndarray:
+    """max(min_tolerance_mm, slope x footprint) per reading (module doc)."""
+    return np.maximum(np.float32(config.min_tolerance_mm), np.float32(config.slope / fx) * depth_mm)
+
+
+
+def reduce_depth(depth_mm: np.ndarray, step: int, fx: float, config: CleanConfig = CleanConfig()) -> np.ndarray:
+    """A frame at 1 / ``step`` of its size for tracking (module doc; float32 mm, 0 = no reading).
+
+    Working pixel (u', v') is the mean of the readings of the input's ``step`` x ``step`` block
+    from (step u', step v') that lie within the tolerance of its first reading (the one that
+    subsampling keeps), or 0 when that reading has fewer than ``min_support`` of its 8
+    neighbours on its surface (a mixed reading, judged at the input's resolution, ``fx`` in
+    px). On one surface the noise of a reading falls by a factor ``step``; at a depth edge the
+    other surface's readings are left out. ``config.bin`` False: plain subsampling.
+    """
+    d = np.asarray(depth_mm, np.float32)
+    s = int(step)
+    if s <= 1:
+        return d
+    if not config.bin:
+        return d[::s, ::s]
+    h, w = d.shape[0] // s, d.shape[1] // s
+    first = d[:h * s:s, :w * s:s]
+    tol = _tolerance_mm(first, fx, config)
+
+    def at(dv, du, a=d):       # the input pixels (s v' + dv, s u' + du), shape (h, w)
+        return a[dv:dv + h * s:s, du:du + w * s:s]
+
+    within = lambda x: np.abs(x - first) <= tol          # a 0 differs by the whole depth
+    total, count = first.copy(), np.ones(first.shape, np.float32)
+    for dv in range(s):
+        for du in range(s):
+            if dv or du:
+                m = within(at(dv, du)) & (at(dv, du) > 0)
+                total += np.where(m, at(dv, du), np.float32(0))
+                count += m
+    keep = first > 0
+    if config.min_support > 0:
+        p = np.pad(d, 1)
+        support = sum(within(at(1 + dv, 1 + du, p)).astype(np.uint8) for dv, du in _NEIGHBOURS)
+        keep &= support >= config.min_support
+    return np.where(keep, total / count, np.float32(0))

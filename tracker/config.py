@@ -379,6 +379,10 @@ class CleanConfig:
     min_tolerance_mm: float = 10.0
     #: surfaces turned up to atan(slope) from the ray keep their readings (3: 72 deg)
     slope: float = 3.0
+    #: a frame wider than TrackerConfig.max_width is binned to the working size, each pixel
+    #: the mean of its block's readings on one surface (False: subsampled, one reading of each
+    #: block kept)
+    bin: bool = True
 
 
 @dataclass(frozen=True)

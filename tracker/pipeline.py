@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from .camera import Intrinsics, project
-from .clean import drop_flying_pixels
+from .clean import drop_flying_pixels, reduce_depth
 from .config import TrackerConfig
 from .detect import Detection, HandDetector
 from .fingertips import FingertipDetector, FingertipResult
@@ -178,9 +178,9 @@ class Tracker:
             raise ValueError(f"depth frame is {depth_mm.shape[1] if depth_mm.ndim == 2 else '?'} x "
                              f"{depth_mm.shape[0]}, the tracker's intrinsics are {Ki.width} x {Ki.height}")
         s = self._step
-        if s > 1:   # pixel (u', v') of the working image is the input's (s u', s v')
-            depth_mm = depth_mm[::s, ::s][:self.K.height, :self.K.width]
         t_start = time.perf_counter()
+        if s > 1:   # pixel (u', v') of the working image is the input's (s u', s v')
+            depth_mm = reduce_depth(depth_mm, s, Ki.fx, self.config.clean)[:self.K.height, :self.K.width]
         depth_mm = drop_flying_pixels(depth_mm, self.K.fx, self.config.clean)
         timing = {"clean": (time.perf_counter() - t_start) * 1e3}
         frame = self.frame
