@@ -92,23 +92,26 @@ def reduce_depth(depth_mm: np.ndarray, step: int, fx: float, config: CleanConfig
     if not config.bin:
         return d[::s, ::s]
     h, w = d.shape[0] // s, d.shape[1] // s
-    first = d[:h * s:s, :w * s:s]
+    p = cv2.copyMakeBorder(d, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+
+    def at(dv, du):         # the input pixels (s v' + dv, s u' + du), shape (h, w)
+        return np.ascontiguousarray(p[1 + dv:1 + dv + h * s:s, 1 + du:1 + du + w * s:s])
+
+    first = at(0, 0)
     tol = _tolerance_mm(first, fx, config)
-
-    def at(dv, du, a=d):       # the input pixels (s v' + dv, s u' + du), shape (h, w)
-        return a[dv:dv + h * s:s, du:du + w * s:s]
-
-    within = lambda x: np.abs(x - first) <= tol          # a 0 differs by the whole depth
-    total, count = first.copy(), np.ones(first.shape, np.float32)
-    for dv in range(s):
-        for du in range(s):
-            if dv or du:
-                m = within(at(dv, du)) & (at(dv, du) > 0)
-                total += np.where(m, at(dv, du), np.float32(0))
-                count += m
-    keep = first > 0
-    if config.min_support > 0:
-        p = np.pad(d, 1)
-        support = sum(within(at(1 + dv, 1 + du, p)).astype(np.uint8) for dv, du in _NEIGHBOURS)
-        keep &= support >= config.min_support
+    total, count = first.copy(), np.ones((h, w), np.float32)
+    support = np.zeros((h, w), np.uint8)
+    for dv in range(-1, s):
+        for du in range(-1, s):
+            if dv == du == 0:
+                continue
+            x = at(dv, du)
+            # 255 where on the first reading's surface (a 0 differs by the whole depth)
+            on = cv2.compare(cv2.absdiff(x, first), tol, cv2.CMP_LE)
+            if dv >= 0 and du >= 0:                        # one of the block's readings
+                cv2.add(total, x, dst=total, mask=on)
+                cv2.add(count, 1.0, dst=count, mask=on)
+            if dv <= 1 and du <= 1:                        # one of the first's 8 neighbours
+                support = cv2.add(support, cv2.bitwise_and(on, 1))
+    keep = (first > 0) & (support >= config.min_support)
     return np.where(keep, total / count, np.float32(0))
