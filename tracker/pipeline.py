@@ -179,7 +179,7 @@ class Tracker:
                              f"{depth_mm.shape[0]}, the tracker's intrinsics are {Ki.width} x {Ki.height}")
         s = self._step
         t_start = time.perf_counter()
-        if s > 1:   # pixel (u', v') of the working image is the input's (s u', s v')
+        if s > 1:   # pixel (u', v') of the working image is the centre of the input's block
             depth_mm = reduce_depth(depth_mm, s, Ki.fx, self.config.clean)[:self.K.height, :self.K.width]
         depth_mm = drop_flying_pixels(depth_mm, self.K.fx, self.config.clean)
         timing = {"clean": (time.perf_counter() - t_start) * 1e3}
@@ -238,7 +238,8 @@ class Tracker:
         state.frame, state.t, state.initialized = frame, t, init
         self._last_t = t
         if s > 1:
-            state.fingertips_px = {f: (None if p is None else np.asarray(p, float) * s)
+            # the working pixel's centre is the input's s u' + (s - 1) / 2 (Intrinsics.scaled)
+            state.fingertips_px = {f: (None if p is None else np.asarray(p, float) * s + (s - 1) / 2)
                                    for f, p in state.fingertips_px.items()}
         self._previous, self._pose = (None if init else self._pose), state.pose.copy()
         timing["total"] = (time.perf_counter() - t_start) * 1e3
