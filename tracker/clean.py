@@ -74,7 +74,6 @@ def _tolerance_mm(depth_mm: np.ndarray, fx: float, config: CleanConfig) -> np.nd
     return np.maximum(np.float32(config.min_tolerance_mm), np.float32(config.slope / fx) * depth_mm)
 
 
-
 def reduce_depth(depth_mm: np.ndarray, step: int, fx: float, config: CleanConfig = CleanConfig()) -> np.ndarray:
     """A frame at 1 / ``step`` of its size for tracking (module doc; float32 mm, 0 = no reading).
 

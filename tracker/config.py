@@ -369,11 +369,11 @@ class ShapeConfig:
 
 @dataclass(frozen=True)
 class CleanConfig:
-    """Readings dropped before detection (tracker.clean): those fewer than ``min_support`` of
-    whose 8 neighbours lie within max(min_tolerance_mm, slope x footprint) of them; 0 keeps
-    every reading. (Measured on the ToF camera model, 90 frames: single-finger 1.60 -> 1.19
-    deg, grasp 2.70 -> 2.07; two neighbours needed, or 6 mm, dropped real SR305 edge readings
-    and lost tips there.)"""
+    """Readings dropped before detection, and wide frames binned (tracker.clean). Dropped:
+    those fewer than ``min_support`` of whose 8 neighbours lie within max(min_tolerance_mm,
+    slope x footprint) of them; 0 keeps every reading. (Measured on the ToF camera model, 90
+    frames: single-finger 1.60 -> 1.19 deg, grasp 2.70 -> 2.07; two neighbours needed, or 6
+    mm, dropped real SR305 edge readings and lost tips there.)"""
 
     min_support: int = 1
     min_tolerance_mm: float = 10.0
