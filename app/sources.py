@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 
 from tracker.camera import Intrinsics
+from tracker.clean import reduce_depth
 from tracker.model import Pose
 
 from .config import SourceConfig
@@ -100,7 +101,9 @@ class Source:
 
 
 def fit_depth(depth: np.ndarray, K: Intrinsics, width: int, height: int) -> tuple[np.ndarray, Intrinsics]:
-    """Centre-crop ``depth`` to the aspect of ``width`` x ``height`` and resize it (nearest).
+    """Centre-crop ``depth`` to the aspect of ``width`` x ``height`` and resize it: binned as
+    the tracker bins a wide frame (:func:`tracker.clean.reduce_depth`) when the size is a whole
+    multiple of it (a 640 x 480 camera), else nearest-neighbour.
 
     Returns the new depth image and its intrinsics (principal point moved by the crop, focal
     lengths scaled, pixel centres kept aligned as :meth:`Intrinsics.scaled` does).
@@ -116,7 +119,11 @@ def fit_depth(depth: np.ndarray, K: Intrinsics, width: int, height: int) -> tupl
         depth = depth[y0:y0 + ch, x0:x0 + cw]
         K = Intrinsics(K.fx, K.fy, K.cx - x0, K.cy - y0, cw, ch)
     if depth.shape != (height, width):
-        depth = cv2.resize(depth, (width, height), interpolation=cv2.INTER_NEAREST)
+        step = depth.shape[0] // height
+        if step > 1 and depth.shape == (height * step, width * step):
+            depth = reduce_depth(depth, step, K.fx)
+        else:
+            depth = cv2.resize(depth, (width, height), interpolation=cv2.INTER_NEAREST)
         K = K.scaled(width, height)
     return np.ascontiguousarray(depth, dtype=np.float32), K
 

@@ -254,6 +254,25 @@ def test_fit_depth_crops_and_scales_consistently():
     assert np.allclose(q, p, atol=2e-3)
 
 
+def test_fit_depth_bins_a_camera_twice_the_size_as_the_tracker_does():
+    # a 640 x 480 camera (the SR305): the app's 320 x 240 frames are the tracker's own
+    # reduction of the full frame, so live and recorded frames are tracked alike
+    from tracker.clean import reduce_depth
+
+    K = Intrinsics(476.0, 476.0, 319.5, 239.5, 640, 480)
+    rng = np.random.default_rng(0)
+    depth = np.full((480, 640), 1500.0, np.float32)
+    depth[100:380, 150:500] = 600.0
+    depth += rng.standard_normal(depth.shape).astype(np.float32) * 1.5
+    out, K2 = fit_depth(depth, K, 320, 240)
+    assert (K2.width, K2.height, K2.fx) == (320, 240, 238.0)
+    assert np.array_equal(out, reduce_depth(depth, 2, K.fx))
+    assert abs(out[60:180, 90:240].std() / (1.5 / 2) - 1.0) < 0.1  # four readings a pixel: sigma / 2
+    p = np.array([0.02, 0.01, -0.6])
+    u2, v2 = project(p, K2)
+    assert abs(out[int(round(v2)), int(round(u2))] - 600.0) < 5.0
+
+
 def test_synthetic_source_renders_a_noisy_hand():
     src = SyntheticSource()
     try:
