@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _grid_lookup(x, y, z, origin, step, shape, table, offset):
     """Trilinear signed distance and outward gradient direction at a point of a grid's frame
     (DistanceGrid.lookup); inf and a zero normal outside the grid."""
@@ -39,6 +39,28 @@ def _grid_lookup(x, y, z, origin, step, shape, table, offset):
 
 
 @njit(cache=True, nogil=True)
+def _capsule(px, py, pz, a, ab, l2, r0, dr, s):
+    """Signed distance of a point to tapered capsule ``s`` (as in :func:`nearest_skin`) and
+    the parameter t of its nearest axis point."""
+    qx, qy, qz = px - a[s, 0], py - a[s, 1], pz - a[s, 2]
+    t = min(max((qx * ab[s, 0] + qy * ab[s, 1] + qz * ab[s, 2]) / l2[s], 0.0), 1.0)
+    ex, ey, ez = qx - t * ab[s, 0], qy - t * ab[s, 1], qz - t * ab[s, 2]
+    return np.sqrt(ex * ex + ey * ey + ez * ez) - (r0[s] + t * dr[s]), t
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _rigid(px, py, pz, rot, trans, scale, origin, step, shape, table, offset, r):
+    """Signed distance (m) of a point to rigid piece ``r`` (as in :func:`nearest_skin`) and
+    the outward direction there, in the piece's bone frame."""
+    qx, qy, qz = px - trans[r, 0], py - trans[r, 1], pz - trans[r, 2]
+    lx = (qx * rot[r, 0, 0] + qy * rot[r, 1, 0] + qz * rot[r, 2, 0]) / scale
+    ly = (qx * rot[r, 0, 1] + qy * rot[r, 1, 1] + qz * rot[r, 2, 1]) / scale
+    lz = (qx * rot[r, 0, 2] + qy * rot[r, 1, 2] + qz * rot[r, 2, 2]) / scale
+    d, gx, gy, gz = _grid_lookup(lx, ly, lz, origin[r], step[r], shape[r], table, offset[r])
+    return d * scale, gx, gy, gz
+
+
+@njit(cache=True, nogil=True)
 def nearest_skin(points, a, ab, l2, r0, dr, rot, trans, scale, origin, step, shape, table,
                  offset, rigid_bones):
     """For each point (N, 3): its signed distance to the nearest piece of skin, the outward
@@ -59,11 +81,7 @@ def nearest_skin(points, a, ab, l2, r0, dr, rot, trans, scale, origin, step, sha
         px, py, pz = points[n, 0], points[n, 1], points[n, 2]
         best, best_abs, bk, bt = 0.0, np.inf, 0, 0.0
         for s in range(n_caps):
-            qx, qy, qz = px - a[s, 0], py - a[s, 1], pz - a[s, 2]
-            t = (qx * ab[s, 0] + qy * ab[s, 1] + qz * ab[s, 2]) / l2[s]
-            t = min(max(t, 0.0), 1.0)
-            ex, ey, ez = qx - t * ab[s, 0], qy - t * ab[s, 1], qz - t * ab[s, 2]
-            sd = np.sqrt(ex * ex + ey * ey + ez * ez) - (r0[s] + t * dr[s])
+            sd, t = _capsule(px, py, pz, a, ab, l2, r0, dr, s)
             if abs(sd) < best_abs:
                 best, best_abs, bk, bt = sd, abs(sd), s, t
         ex = px - (a[bk, 0] + bt * ab[bk, 0])
@@ -75,12 +93,7 @@ def nearest_skin(points, a, ab, l2, r0, dr, rot, trans, scale, origin, step, sha
         r_abs, r_best = np.inf, -1
         r_d = r_nx = r_ny = r_nz = 0.0
         for r in range(n_rigid):
-            qx, qy, qz = px - trans[r, 0], py - trans[r, 1], pz - trans[r, 2]
-            lx = (qx * rot[r, 0, 0] + qy * rot[r, 1, 0] + qz * rot[r, 2, 0]) / scale
-            ly = (qx * rot[r, 0, 1] + qy * rot[r, 1, 1] + qz * rot[r, 2, 1]) / scale
-            lz = (qx * rot[r, 0, 2] + qy * rot[r, 1, 2] + qz * rot[r, 2, 2]) / scale
-            d, gx, gy, gz = _grid_lookup(lx, ly, lz, origin[r], step[r], shape[r], table, offset[r])
-            d *= scale
+            d, gx, gy, gz = _rigid(px, py, pz, rot, trans, scale, origin, step, shape, table, offset, r)
             if abs(d) < r_abs:
                 r_abs, r_best, r_d = abs(d), r, d
                 r_nx = rot[r, 0, 0] * gx + rot[r, 0, 1] * gy + rot[r, 0, 2] * gz
@@ -240,11 +253,8 @@ def grid_distances(points, rot, trans, scale, origin, step, shape, table, offset
     out = np.empty((n_rigid, n_pts))
     for n in range(n_pts):
         for r in range(n_rigid):
-            qx, qy, qz = points[n, 0] - trans[r, 0], points[n, 1] - trans[r, 1], points[n, 2] - trans[r, 2]
-            lx = (qx * rot[r, 0, 0] + qy * rot[r, 1, 0] + qz * rot[r, 2, 0]) / scale
-            ly = (qx * rot[r, 0, 1] + qy * rot[r, 1, 1] + qz * rot[r, 2, 1]) / scale
-            lz = (qx * rot[r, 0, 2] + qy * rot[r, 1, 2] + qz * rot[r, 2, 2]) / scale
-            out[r, n] = _grid_lookup(lx, ly, lz, origin[r], step[r], shape[r], table, offset[r])[0] * scale
+            out[r, n] = _rigid(points[n, 0], points[n, 1], points[n, 2], rot, trans, scale, origin,
+                               step, shape, table, offset, r)[0]
     return out
 
 
@@ -260,9 +270,6 @@ def capsule_group_distance(points, a, ab, l2, r0, dr, group):
         for g in range(n_groups):
             best = np.inf
             for s in range(g * group, (g + 1) * group):
-                qx, qy, qz = px - a[s, 0], py - a[s, 1], pz - a[s, 2]
-                t = min(max((qx * ab[s, 0] + qy * ab[s, 1] + qz * ab[s, 2]) / l2[s], 0.0), 1.0)
-                ex, ey, ez = qx - t * ab[s, 0], qy - t * ab[s, 1], qz - t * ab[s, 2]
-                best = min(best, abs(np.sqrt(ex * ex + ey * ey + ez * ez) - (r0[s] + t * dr[s])))
+                best = min(best, abs(_capsule(px, py, pz, a, ab, l2, r0, dr, s)[0]))
             out[n, g] = best
     return out
