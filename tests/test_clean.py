@@ -107,3 +107,6 @@ def test_reducing_a_frame_drops_mixed_readings_before_binning():
     assert out.shape == (20, 20)
     assert not np.any((out > 510.0) & (out < 790.0))         # dropped first: no block keeps them
     assert np.array_equal(reduce_depth(d, 2, FX, CleanConfig(bin=False)), d[::2, ::2])
+    # an odd size: both modes give (H // 2, W // 2), the last partial block left out
+    odd = d[:39, :37]
+    assert reduce_depth(odd, 2, FX).shape == reduce_depth(odd, 2, FX, CleanConfig(bin=False)).shape == (19, 18)

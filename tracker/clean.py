@@ -75,7 +75,8 @@ def _tolerance_mm(depth_mm: np.ndarray, fx: float, config: CleanConfig) -> np.nd
 
 
 def reduce_depth(depth_mm: np.ndarray, step: int, fx: float, config: CleanConfig = CleanConfig()) -> np.ndarray:
-    """A frame at 1 / ``step`` of its size for tracking (module doc; float32 mm, 0 = no reading).
+    """A frame at 1 / ``step`` of its size for tracking (module doc; float32 mm, 0 = no reading),
+    (H // step, W // step): a last partial block is left out.
 
     Working pixel (u', v') is the mean of the readings of the input's ``step`` x ``step`` block
     from (step u', step v') that lie within the tolerance of its first reading (the one that
@@ -88,9 +89,9 @@ def reduce_depth(depth_mm: np.ndarray, step: int, fx: float, config: CleanConfig
     s = int(step)
     if s <= 1:
         return d
-    if not config.bin:
-        return d[::s, ::s]
     h, w = d.shape[0] // s, d.shape[1] // s
+    if not config.bin:
+        return d[:h * s:s, :w * s:s]
     p = cv2.copyMakeBorder(d, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
 
     def at(dv, du):         # the input pixels (s v' + dv, s u' + du), shape (h, w)

@@ -180,7 +180,7 @@ class Tracker:
         s = self._step
         t_start = time.perf_counter()
         if s > 1:   # pixel (u', v') of the working image is the centre of the input's block
-            depth_mm = reduce_depth(depth_mm, s, Ki.fx, self.config.clean)[:self.K.height, :self.K.width]
+            depth_mm = reduce_depth(depth_mm, s, Ki.fx, self.config.clean)
         depth_mm = drop_flying_pixels(depth_mm, self.K.fx, self.config.clean)
         timing = {"clean": (time.perf_counter() - t_start) * 1e3}
         frame = self.frame
