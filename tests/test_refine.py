@@ -168,3 +168,76 @@ def test_tracker_estimates_the_hand_scale(scale):
     assert all(abs(k - 1) < 0.03 for _, k in shape.finger_scale), shape
     assert np.mean(errs) < 2.0
     assert s.to_json()["hand_shape"]["scale"] == pytest.approx(shape.scale)
+
+
+
+def test_the_shape_prior_counts_once_a_window_not_once_a_frame():
+    """Frames whose energy is an exact quadratic in the shape, each finger's information a
+    third of its prior's (as measured on renders: H about 1e-5 a frame on the diagonal against
+    prior_finger 3e-5), the pinky's none. Once the estimate has come near (its windows grew)
+    the prior counts once a window: the seen fingers end within 2 % of the truth (measured
+    0.934 for a true 0.923) and the unseen one stays at 1. Added to the window's mean, once a
+    frame, it held them a quarter of the way from 1 (0.980 for 0.923)."""
+    from tracker.config import ShapeConfig
+    from tracker.model import FINGERS
+    from tracker.shape import ShapeEstimator
+
+    truth = np.array([1.0, 1.02, 0.923, 0.95, 1.057, 0.932])      # scale, thumb ... pinky
+    H = np.diag([2e-4, 1e-5, 1e-5, 1e-5, 1e-5, 0.0])
+    est, shape = ShapeEstimator(ShapeConfig()), HandShape()
+    for _ in range(300):
+        cur = np.array([shape.scale] + [dict(shape.finger_scale).get(f, 1.0) for f in FINGERS])
+        est.add(H, H @ (cur / truth - 1.0))        # its step -H^-1 g lands on the truth
+        if est.due:
+            shape = est.step(shape)
+        if est.frozen:
+            break
+    assert est.frozen
+    k = np.array([shape.scale] + [dict(shape.finger_scale)[f] for f in FINGERS])
+    assert np.all(np.abs(k[:5] / truth[:5] - 1.0) < 0.02), k
+    assert k[5] == pytest.approx(1.0, abs=1e-3)
+
+
+def test_finger_search_tries_the_last_frames_finger():
+    """A finger the stages put wrong in abduction too (the ring turned 12 deg into the gap
+    beside it, its PIP folded 50 deg) on an open hand: at that abduction the grid's flexions
+    only explain it folded; the last frame's finger (abduction included), tried beside them,
+    puts it back (within 3 deg of the truth on every angle; without it the ring ends at MCP 60
+    and PIP 30 deg)."""
+    truth = sequence_poses("single-finger")[0].copy()
+    ref = PoseRefiner(HandModel())
+    ch = ref.chains
+    data = _frame(truth)
+    start = truth.copy()
+    free = ch.free_of(truth.angles)
+    free[3, 1] -= np.radians(12)
+    free[3, 2] = np.radians(50)
+    start.angles = ch.angles_of(free, truth.angles)
+    got = ch.free_of(ref.finger_search(start, data, last=truth).angles)
+    assert np.degrees(np.abs(got - ch.free_of(truth.angles))).max() < 3.0
+    got = ch.free_of(ref.finger_search(start, data).angles)
+    assert np.degrees(got[3, [0, 2]]).max() > 20.0          # measured: MCP 60, PIP 30 deg
+
+
+def test_finger_search_keeps_a_finger_near_its_detected_tip():
+    """A detected tip the finger agrees with: the search takes no flexion that moves the
+    model's tip farther than RefineConfig.search_tip_gate_m from it (in 3D: a finger folding
+    toward the camera hardly moves in the image). Here the data have the ring and pinky folded
+    and the start has them straight; a tip "detected" at the straight pinky's tip holds the
+    pinky, while the ring, without one, is folded as before."""
+    truth = sequence_poses("single-finger")[0].copy()
+    ref = PoseRefiner(HandModel())
+    ch = ref.chains
+    free = ch.free_of(truth.angles)
+    free[3:5, 0], free[3:5, 2] = np.radians(80), np.radians(90)
+    truth.angles = ch.angles_of(free, truth.angles)
+    data = _frame(truth)
+    start = truth.copy()
+    start.angles = ch.angles_of(np.zeros((5, 3)), truth.angles)
+    tip = ref.model.forward(start).fingertips[4]
+    searched = ref.finger_search(start, data, tips={"pinky": tip})
+    got = ch.free_of(searched.angles)
+    assert np.degrees(got[3, [0, 2]]).min() > 45.0
+    assert np.linalg.norm(ref.model.forward(searched).fingertips[4] - tip) <= ref.cfg.search_tip_gate_m
+    # without the tip the pinky is folded (test_finger_search_folds_a_folded_finger)
+    assert np.degrees(ch.free_of(ref.finger_search(start, data).angles)[4, [0, 2]]).min() > 45.0

@@ -284,6 +284,10 @@ class RefineConfig:
     #: starts): about 2 ms a frame, and a refinement more on the frames whose search changes
     #: a finger
     tracked_search_points: int = 200
+    #: that search keeps a finger whose detected tip is trusted (Tracker._trusted_tips) within
+    #: this distance of it, in 3D (the detected tip lies about 5 mm from the true one; a 30 deg
+    #: fold of the PIP moves a pinky's tip about 25 mm)
+    search_tip_gate_m: float = 0.02
     silhouette_weight: float = 1.0
     free_space_weight: float = 0.5
     free_space_margin_m: float = 0.015
@@ -322,6 +326,10 @@ class HypothesisConfig:
                               (82.0, 0.0, 98.0), (82.0, 0.0, 98.0))
     #: refinement iterations given to each candidate, then to the best
     brief_iterations: int = 3
+    #: the best this many candidates after their brief refinement are each searched finger
+    #: by finger and refined fully, and the best of those kept: after 3 iterations the scores
+    #: of the right start and of a wrong one can lie 0.1 apart, either way
+    finalists: int = 2
     #: added to the score of the back of the hand toward the camera: the depth hardly tells
     #: it from the palm (the model's palm is nearly as thick on both sides), and a player
     #: faces the camera with the palm; the score's units are RefineConfig.score_scales

@@ -42,10 +42,14 @@ class FingerSearch:
         self._M = np.diag([-1.0, 1.0, 1.0]) if model.mirrored else np.eye(3)
         self._grid = None                       # the grid's fixed values (built at first use)
 
-    def __call__(self, pose: Pose, frame: FrameData, held: list[str] | tuple = ()) -> Pose:
+    def __call__(self, pose: Pose, frame: FrameData, held: list[str] | tuple = (),
+                 last: Pose | None = None, tips: dict | None = None) -> Pose:
         """Each finger tried at the flexions of a coarse grid (RefineConfig.search_grid_deg),
         the others held, and set to the one that explains the frame best; the fingers named in
-        ``held`` are left as they are.
+        ``held`` are left as they are. ``last``: a pose (the last frame's, moved on as the
+        motion predicts) whose fingers, abduction included, are tried too. ``tips``: detected
+        tips (finger: camera-frame point, m) their fingers agree with; such a finger takes no
+        flexion that puts its tip farther from it than ``search_tip_gate_m`` (or than it is).
 
         The local refinement cannot fold a finger that a start left straight (a folded
         finger's data lie in front of the palm, far from the straight model finger), nor
@@ -71,6 +75,11 @@ class FingerSearch:
         others = np.minimum(d_rigid[:, None], np.where(mine, two[:, 1:2], two[:, :1]))
         free0 = ch.free_of(pose.angles)
         grid = self._search_grid(free0)                              # (5, B, 3)
+        if last is not None:
+            # a finger the stages put wrong in abduction too (between its neighbours, where a
+            # straight finger lies off the hand) is only explained there folded: the grid,
+            # at that abduction, would fold it
+            grid = np.concatenate([grid, ch.free_of(last.angles)[:, None]], axis=1)
         B = grid.shape[1]
         J = ch.joints(grid)                                           # (5, B, 4, 3), right hand
         RGM = euler_to_matrix(*pose.rotation) @ self._M
@@ -100,6 +109,13 @@ class FingerSearch:
         d_obs = frame.depth_mm[vi, ui] * 1e-3
         front = ~off & (d_obs > 0) & (d_obs > -X[..., 2] + cfg.free_space_margin_m)
         cost = data + (off | front).mean(-1) / cfg.score_scales[1]
+        for f, t in (tips or {}).items():
+            # a detected tip the finger agrees with: no flexion that takes the model's tip away
+            # from it. In 3D: a finger folding toward the camera hardly moves its tip in the
+            # image, and the costs above hardly tell a 30 deg fold from a neighbour's points
+            i = FINGERS.index(f)
+            d = np.linalg.norm(Jc[i, :, 3] - np.asarray(t, float), axis=-1)
+            cost[i, d > max(cfg.search_tip_gate_m, d[0])] = np.inf
         best = np.argmin(cost, axis=1)
         best[[FINGERS.index(f) for f in held]] = 0                   # grid[:, 0]: as they are
         out = pose.copy()

@@ -3,8 +3,9 @@
 The paper starts from one guess, an open hand facing the camera along the forearm, and tracks
 from whatever the first frames make of it: on real hands one wrong guess (the back of the hand
 toward the camera, fingers curled, the hand turned) is kept for good. Here a start tries
-several candidates, each refined briefly against the frame (:mod:`tracker.refine`), and keeps
-the one whose pose explains the depth best (:mod:`tracker.fit`).
+several candidates, each refined briefly against the frame (:mod:`tracker.refine`); the best
+few (``HypothesisConfig.finalists``) are searched finger by finger and refined fully, and the
+one whose pose then explains the depth best (:mod:`tracker.fit`) is kept.
 """
 
 from __future__ import annotations

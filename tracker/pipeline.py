@@ -308,23 +308,29 @@ class Tracker:
                                    slack_px=cfg.refine.silhouette_slack_px, seed=self.frame)
             pose, tips = state.pose, state.targets
             if start:
-                # candidates refined briefly, the best kept, each finger then searched on a
-                # grid and the whole refined on. The tips of an open hand named by their order
+                # candidates refined briefly; the best few (HypothesisConfig.finalists) each
+                # get the per-finger grid search and the whole refined on, and the best of those
+                # is kept. The tips of an open hand named by their order
                 # (tracker.open_hand) hold the model's tips throughout and their fingers are not
                 # searched; other tips, named by labels that rest on a guess, are not used
                 named = tips if named else None
-                best, scores = None, {}
+                brief, scores = [], {}
                 for name, cand in start_poses(pose, self.model, cfg.hypotheses, self._others(det)):
                     r = self.refiner.refine(cand, data, tips=named,
                                             iterations=cfg.hypotheses.brief_iterations)
-                    scores[name] = score = self.refiner.score(r, named) + \
-                        (cfg.hypotheses.back_cost if name == "back" else 0.0)
-                    if best is None or score < best[0]:
-                        best = (score, r, name)
-                state.start = {"kept": best[2], "scores": scores}
+                    cost = cfg.hypotheses.back_cost if name == "back" else 0.0
+                    scores[name] = self.refiner.score(r, named) + cost
+                    brief.append((scores[name], len(brief), name, r, cost))
                 held = [f for f in FINGERS if named and named.get(f) is not None]
-                pose = self.refiner.finger_search(best[1].pose, data, held=held)
-                res = self.refiner.refine(pose, data, tips=named, iterations=cfg.refine.start_iterations)
+                best, final = None, {}
+                for _, _, name, r, cost in sorted(brief)[:max(1, cfg.hypotheses.finalists)]:
+                    pose = self.refiner.finger_search(r.pose, data, held=held)
+                    r = self.refiner.refine(pose, data, tips=named, iterations=cfg.refine.start_iterations)
+                    final[name] = self.refiner.score(r, named) + cost
+                    if best is None or final[name] < best[0]:
+                        best = (final[name], r, name)
+                state.start = {"kept": best[2], "scores": scores, "final_scores": final}
+                res = best[1]
             else:
                 # a finger the pose stage had nothing to fit to (it then curls it a little
                 # toward a fist) starts from the last refined pose instead: the refinement
@@ -379,9 +385,10 @@ class Tracker:
         if n:
             # the paper stages fold a finger they cannot see well (on a tilted palm, or a bent
             # wrist), anew on every frame, and a few iterations do not unfold it: each finger
-            # is tried on the start's grid of flexions (on fewer points)
+            # is tried on the start's grid of flexions (on fewer points), and as the last frame
+            # had it; a trusted tip keeps its finger near it
             light = replace(data, dense=data.points[::max(1, -(-len(data.points) // n))])
-            searched = self.refiner.finger_search(res.pose, light)
+            searched = self.refiner.finger_search(res.pose, light, last=predicted, tips=tips)
             if not np.array_equal(searched.angles, res.pose.angles):
                 res = better(res, searched)
         return res

@@ -379,11 +379,13 @@ class PoseRefiner:
         return H, g
 
     # ---- each finger on a coarse grid (starts)
-    def finger_search(self, pose: Pose, frame: FrameData, held: list[str] | tuple = ()) -> Pose:
+    def finger_search(self, pose: Pose, frame: FrameData, held: list[str] | tuple = (),
+                      last: Pose | None = None, tips: dict | None = None) -> Pose:
         """Each finger tried at the flexions of a coarse grid, the others held, and set to the
-        one that explains the frame best; the fingers named in ``held`` are left as they are
+        one that explains the frame best; the fingers named in ``held`` are left as they are,
+        those of ``last`` are tried too, those with ``tips`` kept near them
         (tracker.finger_search)."""
-        return self._search(pose, frame, held)
+        return self._search(pose, frame, held, last, tips)
 
     # ---- the solver
     def score(self, res: RefineResult, tips: dict | None = None) -> float:

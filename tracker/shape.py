@@ -10,6 +10,17 @@ again. Near the answer the windows grow (to ``max_window``), so the sensor's noi
 out; once a step over the longest window moves the shape by less than ``settle``, the shape
 is frozen. It thaws when the fit stays bad (another user's hand).
 
+The prior toward the model's proportions counts once a frame until the estimate first comes
+near the answer (the scale's big first steps: the finger factors would otherwise take up part
+of its error and keep it), then once a window, as in the MAP of the window's frames. A
+finger's length shows in a frame only through the few points and skin samples at its tip,
+about a third of the prior's weight (H about 1e-5 on the diagonal against ``prior_finger``
+3e-5), so with the prior once a frame throughout the estimate settled where the two balance,
+a quarter of the way from 1 (a finger 7.7 % short was estimated 1.7 % short). Keeping the
+earlier windows' information as well (the MAP of every frame seen) did better on an exact
+quadratic, but not on the depth: far from the answer the windows' linearizations see only
+part of the way, and a hand 10 % smaller than the model then settled 4 to 5 % off.
+
 Unknowns: the overall scale s and the five finger length factors k_f of
 :class:`~tracker.model.HandShape`; a finger whose tip is not in view hardly constrains its
 factor, which a prior then holds near 1.
@@ -42,12 +53,13 @@ class ShapeEstimator:
     frames: int = 0              # frames summed since the last step
     steps: int = 0               # steps taken since the estimator (re)started
     window: int = 0              # frames the next step waits for (0: config.window)
+    came_near: bool = False      # a step has come near the answer (the windows grew) since the start
     H: np.ndarray = field(default_factory=lambda: np.zeros((6, 6)))
     g: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
     def reset(self) -> None:
         """Estimate anew (a bad fit that stays: perhaps someone else's hand)."""
-        self.frozen, self.frames, self.steps, self.window = False, 0, 0, 0
+        self.frozen, self.frames, self.steps, self.window, self.came_near = False, 0, 0, 0, False
         self.H, self.g = np.zeros((6, 6)), np.zeros(6)
 
     def add(self, H: np.ndarray, g: np.ndarray) -> None:
@@ -69,11 +81,17 @@ class ShapeEstimator:
         cur = np.concatenate([[shape.scale], k])
         # prior: the finger factors toward 1 (their relative change), the scale free
         P = np.diag(np.concatenate([[cfg.prior_scale], np.full(5, cfg.prior_finger)]))
-        H = self.H / max(self.frames, 1) + P
-        g = self.g / max(self.frames, 1) + P @ np.concatenate([[0.0], k - 1.0])
+        window = self.window or cfg.window
+        n = max(self.frames, 1)
+        # until the estimate first comes near the answer (the scale moving), the prior counts
+        # once a frame: it holds the finger factors, which would otherwise take up part of the
+        # scale's error and keep it; from then on, once a window, so that a finger's own
+        # length can show
+        per = 1 if self.came_near else n
+        H = self.H / n + P * per / n
+        g = self.g / n + P @ np.concatenate([[0.0], k - 1.0]) * per / n
         if self.fix_scale:
             H[0, :], H[:, 0], H[0, 0], g[0] = 0.0, 0.0, 1.0, 0.0
-        window = self.window or cfg.window
         # far from the answer the step is taken with a gain; near it (a small step), with
         # none, and over ever longer windows, so that the sensor's noise averages out
         gain = cfg.step_gain if window == cfg.window else 1.0
@@ -86,6 +104,7 @@ class ShapeEstimator:
         self.frames, self.H, self.g = 0, np.zeros((6, 6)), np.zeros(6)
         change = np.max(np.abs(new / cur - 1.0))
         self.window = min(2 * window, cfg.max_window) if change < cfg.near else cfg.window
+        self.came_near = self.came_near or self.window > cfg.window
         if (window >= cfg.max_window and change < cfg.settle) or self.steps >= cfg.max_steps:
             self.frozen = True
         return HandShape(scale=float(new[0]), hand=shape.hand,
