@@ -423,3 +423,37 @@ def test_a_real_hand_held_still_keeps_its_fingertips():
         assert res["frames"] == 4 and res["first_pct"] == 100.0, runs
     assert sum(r["restarts"] for r in runs) <= 3, runs
     assert np.mean([r["last_pct"] for r in runs]) >= 80.0, runs
+
+
+def test_a_tracked_hand_takes_the_pieces_its_model_covers():
+    """A finger seen past another one, more than a depth step (25 mm) behind it, is an object of
+    its own to the detector (a palm tilted away: on the tilted single-finger cell the middle's
+    tip, 55 pixels, for 15 frames, which the search then folded). On a tracked frame the hand's
+    points take the pieces the reference model's fingers cover at their depth, or within 4 px
+    of them; not a piece at their pixels 150 mm behind them (a body), nor the rest of a large
+    piece."""
+    from tracker.detect import Detection
+    from tracker.model import LABELS
+    from tracker.render import Rendering
+
+    d = np.zeros((K.height, K.width), np.float32)
+    d[100:160, 100:140] = 500.0                          # the detected hand
+    d[80:90, 110:115] = 540.0                            # a fingertip 40 mm behind it
+    d[80:90, 130:135] = 650.0                            # a body seen 150 mm behind the finger
+    d[60:75, 150:250] = 540.0                            # a large piece, half under a finger
+    obj = d == 500.0
+    det = Detection(True, mask=obj, object_mask=obj, palm_center=np.array([0.0, 0.0, -0.5]))
+    labels = np.zeros(d.shape, np.uint8)
+    ref_depth = np.zeros(d.shape, np.float32)
+    labels[78:100, 108:117], ref_depth[78:100, 108:117] = LABELS["middle"], 545.0   # 2 px short
+    labels[78:100, 128:137], ref_depth[78:100, 128:137] = LABELS["ring"], 500.0
+    labels[58:77, 150:200], ref_depth[58:77, 150:200] = LABELS["index"], 540.0
+    ref = Rendering(ref_depth, labels, np.zeros((0, 3)), np.zeros((0, 2), int))
+    with Tracker(K) as tr:
+        plain = tr.hand_points(det, d).mask
+        joined = tr.hand_points(det, d, ref).mask
+    assert not plain[80:90, 110:115].any()
+    assert joined[80:90, 110:115].all()                  # the fingertip piece, whole
+    assert not joined[80:90, 130:135].any()              # the body behind
+    assert joined[60:75, 150:200].all()                  # 1500 px: only its readings the model
+    assert not joined[60:75, 210:250].any()              # covers (within 4 px) are taken

@@ -417,6 +417,13 @@ class TrackerConfig:
     turn_check_deg: float | None = 4.0
     #: the tracker's own hand: the detected object within this of the palm centre (m, scale 1)
     hand_reach_m: float = 0.2
+    #: on a tracked frame the hand also holds the readings on the parsing's reference model's
+    #: fingers (the last pose, aligned) within this depth of its surface (mm; 0: none)
+    reference_join_mm: float = 30.0
+    #: ... or within this many pixels of them, and the pieces of the frame (split by depth
+    #: steps) those readings lie in, up to this many pixels each (a finger's tip, not a body)
+    reference_join_px: int = 4
+    reference_join_max_px: int = 400
     #: the tracker's per-frame fit measures this many of the hand's points
     fit_points: int = 600
     #: wider frames are tracked at 1/2, 1/3, ... of their size, to at most this width (px)

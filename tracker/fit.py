@@ -405,6 +405,39 @@ class FitMeasure:
         return Fit(d2m, m2d, d2m < cfg.max_data_to_model_mm and m2d < cfg.max_model_to_data)
 
 
+def reference_pieces(depth_mm: np.ndarray, mask: np.ndarray, reference, tol_mm: float = 30.0,
+                     near_px: int = 4, max_px: int = 400, jump_mm: float = 25.0) -> np.ndarray:
+    """The readings outside ``mask`` that a model ``reference`` (a Rendering of the last pose,
+    aligned to this frame) shows to be the hand's: those within ``near_px`` of its fingers'
+    pixels and within ``tol_mm`` of their depths, and the pieces of the frame (split where the
+    depth steps by ``jump_mm``) they lie in, up to ``max_px`` pixels each.
+
+    A finger seen past another one, more than a depth step behind it (a palm tilted away), is
+    an object of its own to the detector; without it the hand's points lack that finger's tip.
+    """
+    from .detect import depth_steps
+
+    d = np.asarray(depth_mm, np.float32)
+    lab = reference.labels
+    fingers = ((lab > 0) & (lab != LABELS["palm"]) & (lab != LABELS["forearm"])).astype(np.uint8)
+    k = np.ones((2 * near_px + 1,) * 2, np.uint8)
+    near = cv2.dilate(fingers, k) > 0
+    far_mm = cv2.dilate(np.where(fingers > 0, reference.depth_mm, 0).astype(np.float32), k)
+    near_mm = -cv2.dilate(np.where(fingers > 0, -reference.depth_mm, -1e6).astype(np.float32), k)
+    seeds = near & (d > 0) & ~mask & (d > near_mm - tol_mm) & (d < far_mm + tol_mm)
+    if not seeds.any():
+        return seeds
+    valid = d > 0
+    pieces = (valid & ~mask & ~depth_steps(d, valid, jump_mm)).astype(np.uint8)
+    n, comp = cv2.connectedComponents(pieces, connectivity=8)
+    ids = np.unique(comp[seeds & (pieces > 0)])
+    ids = ids[ids > 0]
+    if not len(ids):                # only readings on depth steps: edge noise, not a piece
+        return np.zeros_like(seeds)
+    ids = ids[np.bincount(comp.ravel(), minlength=n)[ids] <= max_px]
+    return seeds | np.isin(comp, ids)
+
+
 def region_points(depth_mm: np.ndarray, mask: np.ndarray, K: Intrinsics, center: np.ndarray,
                   radius_m: float) -> HandPoints:
     """The readings of ``mask`` within ``radius_m`` (3D) of ``center``: the tracker's own hand

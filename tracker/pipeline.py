@@ -21,7 +21,7 @@ from .clean import drop_flying_pixels, reduce_depth
 from .config import TrackerConfig
 from .detect import Detection, HandDetector
 from .fingertips import FingertipDetector, FingertipResult
-from .fit import Fit, FitMeasure, HandPoints, region_points
+from .fit import Fit, FitMeasure, HandPoints, reference_pieces, region_points
 from .hypotheses import start_poses
 from .model import (ANGLE_NAMES, FINGERS, HandModel, HandShape, Pose, euler_to_matrix, matrix_to_euler,
                     rotation_angle)
@@ -125,6 +125,7 @@ class Tracker:
         self._previous: Pose | None = None
         self._lost = 0
         self._bad = 0                 # consecutive frames whose fit is not ok
+        self._reference = None        # the parsing's reference render of the last _track
         self._last_t = -np.inf
 
     @property
@@ -279,10 +280,17 @@ class Tracker:
         return state, res, data
 
     # ---- beyond the paper: the pose against the depth
-    def hand_points(self, det: Detection, depth_mm: np.ndarray) -> HandPoints:
+    def hand_points(self, det: Detection, depth_mm: np.ndarray, reference=None) -> HandPoints:
         """The tracker's hand: the detected object's readings within ``hand_reach_m`` of the
-        detected palm centre (at the working resolution)."""
+        detected palm centre (at the working resolution). With the parsing's ``reference``
+        (the last pose's model, aligned to this frame: a tracked frame), also the readings
+        on its fingers within ``reference_join_mm`` of its depth."""
         mask = det.object_mask if det.object_mask is not None else det.mask
+        cfg = self.config
+        if reference is not None and cfg.reference_join_mm > 0:
+            mask = mask | reference_pieces(depth_mm, mask, reference, cfg.reference_join_mm,
+                                           cfg.reference_join_px, cfg.reference_join_max_px,
+                                           cfg.detect.jump_mm)
         return region_points(depth_mm, mask, self.K, det.palm_center,
                              self.config.hand_reach_m * self.model.shape.scale)
 
@@ -301,7 +309,7 @@ class Tracker:
         hand's, named by their order (tracker.open_hand), and count in the choice of a start."""
         cfg = self.config
         t0 = time.perf_counter()
-        hand = self.hand_points(det, depth_mm)
+        hand = self.hand_points(det, depth_mm, None if start else self._reference)
         distances = res = data = kin = None
         if cfg.refine_pose and hand.found:
             data = FrameData.build(hand, self.K, cfg.refine.max_points,
@@ -427,6 +435,7 @@ class Tracker:
                named: dict | None = None) -> HandState:
         t1 = time.perf_counter()
         ctx = self.parser.prepare(det, ref)
+        self._reference = ctx.reference
         labels = self.parser.classify(ctx, self.parse_mode).labels
         t2 = time.perf_counter()
         tips = self.fingertip_detector.detect(det, labels, bases=self.model.finger_bases(ctx.pose))
