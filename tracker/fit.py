@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 from .camera import Intrinsics, backproject, project
 from .config import FitConfig
 from .kernels import grid_distances, nearest_skin
-from .model import FINGERS, FOREARM_BONE, LABELS, HandModel, HandShape, Kinematics, Pose
+from .model import FINGER_LABEL, FINGERS, FOREARM_BONE, LABELS, HandModel, HandShape, Kinematics, Pose
 
 
 @dataclass
@@ -418,8 +418,7 @@ def reference_pieces(depth_mm: np.ndarray, mask: np.ndarray, reference, tol_mm: 
     from .detect import depth_steps
 
     d = np.asarray(depth_mm, np.float32)
-    lab = reference.labels
-    fingers = ((lab > 0) & (lab != LABELS["palm"]) & (lab != LABELS["forearm"])).astype(np.uint8)
+    fingers = np.isin(reference.labels, list(FINGER_LABEL.values())).astype(np.uint8)
     k = np.ones((2 * near_px + 1,) * 2, np.uint8)
     near = cv2.dilate(fingers, k) > 0
     far_mm = cv2.dilate(np.where(fingers > 0, reference.depth_mm, 0).astype(np.float32), k)

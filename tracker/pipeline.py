@@ -292,7 +292,7 @@ class Tracker:
                                            cfg.reference_join_px, cfg.reference_join_max_px,
                                            cfg.detect.jump_mm)
         return region_points(depth_mm, mask, self.K, det.palm_center,
-                             self.config.hand_reach_m * self.model.shape.scale)
+                             cfg.hand_reach_m * self.model.shape.scale)
 
     def _others(self, det: Detection) -> dict[str, Pose]:
         """Starts beside the stages' pose: the forearm's open-hand guess and the last pose."""
