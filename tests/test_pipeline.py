@@ -257,6 +257,23 @@ def test_a_tilted_palm_is_tracked_without_restarts():
     assert np.median(naive) > 25.0, np.round(naive, 1)      # what the old test compared
 
 
+@pytest.mark.parametrize("scale,hand", [(0.88, "right"), (1.12, "left")])
+def test_a_first_start_tries_the_scale_the_open_hand_suggests(scale, hand):
+    """Before the shape is estimated, a start on a hand 12 % off the model's size bent the
+    model's fingers to reach its tips (or left them short) and the shape's estimate took a
+    second to undo it. The start now also tries the scales the palm circle and the fingers'
+    reach suggest, and the fit chooses. Measured on abduction's first frame: scale 0.86 and
+    1.11, mean finger angle error 1.8 and 1.1 deg (at scale 1: 7.3 and 1.8 deg)."""
+    p = sequence_poses("abduction")[0]
+    with Renderer(K, HandModel(HandShape(scale=scale, hand=hand)), background_mm=BACKGROUND_MM) as scene:
+        depth = KinectNoise().apply(scene.render(p, with_points=False).depth_mm, np.random.default_rng(1))
+    with Tracker(K, hand=hand) as tr:
+        s = tr.update(depth)
+    err = np.degrees(np.abs(s.pose.angles - p.angles))[FINGER_ANGLE_INDEX]
+    assert s.initialized and s.shape.scale == pytest.approx(scale, rel=0.03)
+    assert err.mean() < 3.0, np.round(err, 1)
+
+
 def test_wrong_frame_size_is_a_clear_error():
     with Tracker(K) as tr, pytest.raises(ValueError, match="320 x 240"):
         tr.update(np.zeros((100, 100)))

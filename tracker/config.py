@@ -367,12 +367,14 @@ class ShapeConfig:
     straight_deg: float = 30.0
     #: a frozen shape thaws when the fit stays bad this many frames
     thaw_after: int = 45
-    #: the first start guesses the scale from the detected palm circle's radius: that of the
-    #: model's open hand at scale 1 (measured on renders: 42.6 mm, linear in the scale from
-    #: 0.8 to 1.2), unless within guess_tolerance of the current scale (real palms read some
-    #: 10 % larger than the model's: the SR305 hands, calibrated to 0.97, read 1.06 to 1.10)
+    #: before the shape is estimated, a start on an open hand also tries the scales that the
+    #: detected palm circle's radius (that of the model's open hand at scale 1, measured on
+    #: renders: 42.6 mm, linear in the scale from 0.8 to 1.2) and the fingers' reach suggest,
+    #: when they differ from the current scale by more than start_scale_step; the fit decides
+    #: (real palms read some 10 % larger than the model's, their reach some 5 % smaller: the
+    #: SR305 hand, calibrated to 0.97, reads 1.02 to 1.09 and 0.89 to 0.98)
     palm_radius_m: float = 0.0426
-    guess_tolerance: float = 0.15
+    start_scale_step: float = 0.05
 
 
 @dataclass(frozen=True)

@@ -120,3 +120,15 @@ def open_hand_pose(tips: dict[str, Fingertip], det: Detection, model: HandModel,
     lim = np.radians(np.asarray(limits_deg, float))
     rot = np.clip(matrix_to_euler(R), lim[:, 0], lim[:, 1])
     return Pose(det.palm_center.copy(), rot, np.zeros(n))
+
+
+def reach_scale(tips: dict[str, Fingertip], det: Detection, model: HandModel) -> float:
+    """The scale at which ``model``'s open hand reaches ``tips``: its scale times the median
+    over the fingers of the detected palm-centre-to-tip distance over the model's. A first
+    guess of the hand's size at a start; on the rendered hands it reads the true scale within
+    2 %, on the real SR305 open hand (calibrated to 0.97) 0.89 to 0.98."""
+    n = len(model.table.angle_names)
+    kin = model.forward(Pose(np.zeros(3), np.zeros(3), np.zeros(n)))
+    reach = np.linalg.norm(kin.fingertips, axis=1)
+    seen = np.array([np.linalg.norm(tips[f].position - det.palm_center) for f in FINGERS])
+    return float(model.shape.scale * np.median(seen / np.maximum(reach, 1e-9)))

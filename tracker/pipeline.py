@@ -25,7 +25,7 @@ from .fit import Fit, FitMeasure, HandPoints, reference_pieces, region_points
 from .hypotheses import start_poses
 from .model import (ANGLE_NAMES, FINGERS, HandModel, HandShape, Pose, euler_to_matrix, matrix_to_euler,
                     rotation_angle)
-from .open_hand import open_hand_fingertips, open_hand_pose
+from .open_hand import open_hand_fingertips, open_hand_pose, reach_scale
 from .parse import HandParser
 from .pose import PoseEstimator
 from .refine import FrameData, PoseRefiner, image_offsets
@@ -207,25 +207,30 @@ class Tracker:
         r = self.config.hypotheses.recover_after
         k, rest = divmod(self._bad, r)
         recover = not init and k > 0 and rest == 0 and (k & (k - 1)) == 0
-        if init:
-            self._guess_scale(det)
         if init or recover:
             # a start: this detection and the frame's other plausible objects (a body can be
-            # nearer than the hand), each started; the one whose pose explains the depth best
+            # nearer than the hand), each started (the first start of a hand whose shape is
+            # not yet estimated also at the scales its open hand suggests); the one whose pose
+            # explains the depth best
             dets = [det]
             if self.config.start_detections > 1:
                 dets += self.detector.alternatives(depth_mm, det, self.config.start_detections - 1)
+            scales = self._start_scales(det) if init else [self.model.shape.scale]
             best = None
             for c in dets:
-                st, res, data = self._start(c, depth_mm, timing, init)
-                # the mean capped data-to-model distance (a median lets a body's broad
-                # surface pass for a hand lying on it) and the fit's model-to-data share
-                score = np.inf if res is None else \
-                    res.data_mm * 1e-3 / self.config.refine.score_scales[0] + \
-                    st.fit.model_to_data / self.config.fit.max_model_to_data
-                if best is None or score < best[0]:
-                    best = (score, c, st, data)
-            _, det, state, data = best
+                for scale in (scales if c is dets[0] else scales[:1]):
+                    if scale != self.model.shape.scale:
+                        self.set_shape(replace(self.model.shape, scale=scale))
+                    st, res, data = self._start(c, depth_mm, timing, init)
+                    # the mean capped data-to-model distance (a median lets a body's broad
+                    # surface pass for a hand lying on it) and the fit's model-to-data share
+                    score = np.inf if res is None else \
+                        res.data_mm * 1e-3 / self.config.refine.score_scales[0] + \
+                        st.fit.model_to_data / self.config.fit.max_model_to_data
+                    if best is None or score < best[0]:
+                        best = (score, c, st, data, self._stages())
+            _, det, state, data, stages = best
+            self._use_stages(stages)
             if det is not dets[0]:
                 self.detector.accept(det)
         else:
@@ -247,20 +252,35 @@ class Tracker:
         state.timing_ms = timing
         return state
 
-    def _guess_scale(self, det: Detection) -> None:
-        """Before the shape is estimated: a first guess of the hand's scale from the size of
-        the detected palm circle of an open hand (a start on a hand 20 % smaller than the model
-        otherwise fits the model's fingers into the wrong ones and the estimate goes astray)."""
-        est, cfg = self.shape_estimator, self.config.shape
+    def _start_scales(self, det: Detection) -> list[float]:
+        """The scales a start tries: the current one and, before the shape is estimated, on
+        an open hand, those its palm circle's radius and its fingers' reach suggest
+        (:func:`~tracker.open_hand.reach_scale`) when they differ from it by more than
+        ``ShapeConfig.start_scale_step``. The score of each start's fit chooses (a start on a
+        hand 10 % smaller than the model otherwise bends the model's fingers to its tips, and
+        the shape's estimate takes a second to undo it; one 20 % smaller goes astray)."""
+        est, cfg, cur = self.shape_estimator, self.config.shape, self.model.shape.scale
         if est.frozen or est.steps or est.fix_scale or det.palm_radius_m <= 0:
-            return
+            return [cur]
         # only an open hand: fingers folded over the palm widen its circle
-        if open_hand_fingertips(det, self.K.fx, self.config.fingertips, self.model.shape.scale) is None:
-            return
-        guess = float(np.clip(det.palm_radius_m / cfg.palm_radius_m, *cfg.scale_range))
-        if abs(guess / self.model.shape.scale - 1.0) > cfg.guess_tolerance:
-            sh = self.model.shape
-            self.set_shape(HandShape(scale=guess, finger_scale=sh.finger_scale, hand=sh.hand))
+        tips = open_hand_fingertips(det, self.K.fx, self.config.fingertips, cur)
+        if tips is None:
+            return [cur]
+        out = [cur]
+        for guess in (det.palm_radius_m / cfg.palm_radius_m,
+                      reach_scale(tips, det, self.model)):
+            guess = float(np.clip(guess, *cfg.scale_range))
+            if all(abs(guess / s - 1.0) > cfg.start_scale_step for s in out):
+                out.append(guess)
+        return out
+
+    def _stages(self) -> tuple:
+        """The stages that depend on the hand's shape (restored by :meth:`_use_stages`)."""
+        return self.model, self.fingertip_detector, self.estimator, self.fit_measure, self.refiner
+
+    def _use_stages(self, stages: tuple) -> None:
+        self.model, self.fingertip_detector, self.estimator, self.fit_measure, self.refiner = stages
+        self.parser.set_model(self.model)
 
     def _start(self, det: Detection, depth_mm: np.ndarray, timing: dict, init: bool):
         """The paper's stages on a (re)start, then the start's candidates against the depth
