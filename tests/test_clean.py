@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tracker.clean import drop_flying_pixels, neighbour_support, reduce_depth
+from tracker.clean import between_surfaces, drop_flying_pixels, neighbour_support, reduce_depth
 from tracker.config import CleanConfig
 from tracker.model import HandModel
 from tracker.noise import ToFNoise
@@ -46,6 +46,37 @@ def test_a_steep_surface_keeps_its_readings_and_scattered_ones_go():
     assert np.mean(drop_flying_pixels(d, FX, CleanConfig(min_support=2)) == 0) > 0.9
 
 
+def test_mixed_readings_that_agree_with_each_other_go_too():
+    # a plate's edge whose mixed readings lie at nearly one depth (the edge crosses each
+    # footprint at about the same place): each has neighbours on its own "surface", so the
+    # support test keeps them; each also has the plate nearer and the wall farther, which no
+    # reading on either surface has
+    rng = np.random.default_rng(4)
+    d = np.full((80, 100), 1000.0, np.float32)
+    d[20:60, 30:70] = 600.0
+    ring = np.zeros(d.shape, bool)
+    ring[19:61, 29:71] = True
+    ring[20:60, 30:70] = False
+    d[ring] = 800.0 + rng.uniform(-3.0, 3.0, ring.sum())
+    assert np.all(drop_flying_pixels(d, FX, CleanConfig(between_share=1.0))[ring] > 0)
+    out = drop_flying_pixels(d, FX)
+    assert np.all(out[ring] == 0)
+    assert np.array_equal(out[~ring], d[~ring])              # plate and wall as they were
+    b = between_surfaces(d, 10.0)
+    assert np.array_equal(b, ring)
+    # a camera that does not mix: the two readings between two surfaces (a steep one's, 2 of
+    # the some 300 beside a step) stay
+    one = np.full((80, 100), 1000.0, np.float32)
+    one[20:60, 30:70] = 600.0
+    one[19, 40:42] = 800.0
+    assert between_surfaces(one, 10.0)[19, 40:42].all()
+    assert not between_surfaces(one, 10.0, 0.15).any()
+    assert np.all(drop_flying_pixels(one, FX)[19, 40:42] == 800.0)
+    # binned, the mixed readings are judged at the input's resolution
+    red = reduce_depth(d, 2, FX)
+    assert not np.any((red > 610.0) & (red < 990.0))
+
+
 def test_support_counts_the_agreeing_neighbours():
     d = np.array([[500, 500, 0], [500, 505, 600], [530, 500, 500]], np.float32)
     s = neighbour_support(d, 6.0)
@@ -69,10 +100,12 @@ def test_tof_flying_pixels_around_a_hand_mostly_go():
     hand = (clean > 0) & (clean < BACKGROUND_MM - 100)
     read = noisy > 0
     off = read & (np.abs(noisy - clean) > 15.0)              # far from the clean surface
-    on = read & hand & ~off
+    on = read & hand & (np.abs(noisy - clean) <= 5.0)        # on it (3 sigma of the range noise)
     assert off.sum() > 200
-    assert np.mean(out[off] == 0) > 0.6                      # most flying readings dropped
-    assert np.mean(out[on] > 0) > 0.99                       # the hand's readings kept
+    # measured: 99 % of the flying readings dropped (83 % by the support test alone), 99.8 %
+    # of the hand's kept (the rest are edge readings mixed by less than 5 mm)
+    assert np.mean(out[off] == 0) > 0.95
+    assert np.mean(out[on] > 0) > 0.99
 
 
 def test_binning_halves_the_noise_of_a_surface_and_keeps_its_edges():
@@ -101,7 +134,7 @@ def test_reducing_a_frame_drops_mixed_readings_before_binning():
     # a flying column (mixed readings, each at its own depth between the two surfaces), the
     # first pixels of their blocks: binned as they are, they stay
     d[10:30, 8] = np.resize([560.0, 640.0, 720.0], 20)
-    kept = reduce_depth(d, 2, FX, CleanConfig(min_support=0))[5:15, 4]
+    kept = reduce_depth(d, 2, FX, CleanConfig(min_support=0, between_share=1.0))[5:15, 4]
     assert np.all((kept > 550.0) & (kept < 730.0))
     out = reduce_depth(d, 2, FX)
     assert out.shape == (20, 20)

@@ -16,7 +16,18 @@ rarely agree with it. :func:`drop_flying_pixels` keeps a reading when at least
 
     tolerance = max(min_tolerance_mm, slope * z / fx)        (z / fx: the footprint, mm)
 
-so that surfaces turned up to atan(slope) from the ray keep their readings.
+so that surfaces turned up to atan(slope) from the ray keep their readings. Along an edge,
+though, neighbouring mixed readings often agree with each other (the edge crosses their
+footprints at about the same place), and one neighbour is enough; so a reading is also
+dropped when it lies between the edge's two surfaces, with a neighbour nearer by more than
+the tolerance and another farther by more (:func:`between_surfaces`): a reading on either
+surface has the step on one side only. Only on frames that mix, where such readings are at
+least ``between_share`` of those beside a step: on the ToF camera model 29 to 36 %, on the
+SR305 (real and modelled) and the Kinect model 0 to 6.5 %, the few there lying on steep
+surfaces. (Measured on the ToF model: 99 % of the flying readings around a hand dropped,
+against 83 %; its grasp cell of ``bench variation`` 1.71 -> 1.1 deg. Dropped on the real
+SR305 frames as well, the 0 to 5 a frame changed which start won on two of the eleven gesture
+frames, and frame 9's tips went from 5 to 2 held still.)
 
 A frame wider than the tracker's working width is reduced by a whole factor (a 512 x 424
 time-of-flight frame to 256 x 212, a 640 x 480 one to 320 x 240). Subsampling kept one
@@ -25,7 +36,8 @@ each working pixel is the mean of its block's readings that lie on the surface o
 subsampling keeps (within the tolerance above), or none when that reading is a mixed one
 (judged at the input's resolution, where a mixed reading is a single pixel). On one surface
 that halves the range noise of a 2 x 2 block; at a depth edge the other surface's readings
-are left out, so the silhouette stays where subsampling put it.
+are left out, so the silhouette stays where subsampling put it (and a binned frame holds
+few readings between surfaces: 0.2 to 3.9 % of those beside a step on the ToF model).
 """
 
 from __future__ import annotations
@@ -56,16 +68,39 @@ def neighbour_support(depth_mm: np.ndarray, tolerance_mm: np.ndarray | float) ->
     return support
 
 
+def between_surfaces(depth_mm: np.ndarray, tolerance_mm: np.ndarray | float,
+                     min_share: float = 0.0) -> np.ndarray:
+    """Readings with a neighbour (of 8) nearer by more than ``tolerance_mm`` and another
+    farther by more: a mixed reading lies between the two surfaces of a depth edge, while a
+    reading on either surface has the step on one side only (bool). None (all False) when they
+    are fewer than ``min_share`` of the readings beside a step: a camera that does not mix
+    (structured light) has a few on steep surfaces, which are the surface's."""
+    f = np.ascontiguousarray(depth_mm, np.float32)
+    big = np.where(f > 0, f, np.float32(np.inf))
+    k = np.ones((3, 3), np.uint8)
+    near = cv2.erode(big, k, borderType=cv2.BORDER_CONSTANT, borderValue=np.inf) < f - tolerance_mm
+    far = cv2.dilate(f, k, borderType=cv2.BORDER_CONSTANT, borderValue=0) > f + tolerance_mm
+    valid = f > 0
+    between = valid & near & far
+    if min_share > 0 and between.sum() < min_share * (valid & (near | far)).sum():
+        return np.zeros(f.shape, bool)
+    return between
+
+
 def drop_flying_pixels(depth_mm: np.ndarray, fx: float, config: CleanConfig = CleanConfig()) -> np.ndarray:
     """A copy of ``depth_mm`` (mm, 0 = no reading) without the readings that too few of their
-    neighbours agree with (module doc); ``fx`` is the focal length of ``depth_mm`` (px)."""
+    neighbours agree with, and on a frame that mixes those between two surfaces
+    (``config.between_share``; module doc); ``fx`` is the focal length of ``depth_mm`` (px)."""
     d = np.asarray(depth_mm)
     if config.min_support <= 0:
         return d
     f = d.astype(np.float32)
     tol = _tolerance_mm(f, fx, config)
     out = d.copy()
-    out[(f > 0) & (neighbour_support(f, tol) < config.min_support)] = 0
+    drop = (f > 0) & (neighbour_support(f, tol) < config.min_support)
+    if config.between_share < 1:
+        drop |= between_surfaces(f, tol, config.between_share)
+    out[drop] = 0
     return out
 
 
@@ -114,4 +149,6 @@ def reduce_depth(depth_mm: np.ndarray, step: int, fx: float, config: CleanConfig
             if dv <= 1 and du <= 1:                        # one of the first's 8 neighbours
                 support = cv2.add(support, cv2.bitwise_and(on, 1))
     keep = (first > 0) & (support >= config.min_support)
+    if config.between_share < 1:
+        keep &= ~between_surfaces(d, _tolerance_mm(d, fx, config), config.between_share)[:h * s:s, :w * s:s]
     return np.where(keep, total / count, np.float32(0))

@@ -386,6 +386,10 @@ class CleanConfig:
     mm, dropped real SR305 edge readings and lost tips there.)"""
 
     min_support: int = 1
+    #: also drop readings with a neighbour nearer and another farther, each by more than the
+    #: tolerance (a mixed reading lies between the surfaces of a depth edge), on frames where
+    #: they are at least this share of the readings beside a step (1: never)
+    between_share: float = 0.15
     min_tolerance_mm: float = 10.0
     #: surfaces turned up to atan(slope) from the ray keep their readings (3: 72 deg)
     slope: float = 3.0
