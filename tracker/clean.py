@@ -76,15 +76,21 @@ def between_surfaces(depth_mm: np.ndarray, tolerance_mm: np.ndarray | float,
     are fewer than ``min_share`` of the readings beside a step: a camera that does not mix
     (structured light) has a few on steep surfaces, which are the surface's."""
     f = np.ascontiguousarray(depth_mm, np.float32)
-    big = np.where(f > 0, f, np.float32(np.inf))
+    tol = np.broadcast_to(np.asarray(tolerance_mm, np.float32), f.shape)
+    valid = cv2.compare(f, 0.0, cv2.CMP_GT)                     # 255 where a reading
+    big = f.copy()
+    big[valid == 0] = np.inf                                    # no reading is never nearer
     k = np.ones((3, 3), np.uint8)
-    near = cv2.erode(big, k, borderType=cv2.BORDER_CONSTANT, borderValue=np.inf) < f - tolerance_mm
-    far = cv2.dilate(f, k, borderType=cv2.BORDER_CONSTANT, borderValue=0) > f + tolerance_mm
-    valid = f > 0
-    between = valid & near & far
-    if min_share > 0 and between.sum() < min_share * (valid & (near | far)).sum():
+    near = cv2.compare(cv2.erode(big, k, borderType=cv2.BORDER_CONSTANT, borderValue=np.inf),
+                       cv2.subtract(f, tol), cv2.CMP_LT)
+    far = cv2.compare(cv2.dilate(f, k, borderType=cv2.BORDER_CONSTANT, borderValue=0),
+                      cv2.add(f, tol), cv2.CMP_GT)
+    near = cv2.bitwise_and(near, valid)
+    between = cv2.bitwise_and(near, far)
+    if min_share > 0 and cv2.countNonZero(between) < \
+            min_share * cv2.countNonZero(cv2.bitwise_and(cv2.bitwise_or(near, far), valid)):
         return np.zeros(f.shape, bool)
-    return between
+    return between > 0
 
 
 def drop_flying_pixels(depth_mm: np.ndarray, fx: float, config: CleanConfig = CleanConfig()) -> np.ndarray:
