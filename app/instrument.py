@@ -52,10 +52,11 @@ TrackerFactory = Callable[..., Any]
 
 def default_tracker_factory(intrinsics, hand: str, shape=None):
     """The real tracker (:class:`tracker.pipeline.Tracker`), calibrating the hand's shape from
-    ``shape`` (the session's) or the model's."""
+    ``shape`` (the session's) or the model's. The sources' frames come through
+    :func:`app.sources.fit_depth`, which judged their mixed readings at the camera's size."""
     from tracker.pipeline import Tracker
 
-    return Tracker(intrinsics, hand=hand, shape=shape)
+    return Tracker(intrinsics, hand=hand, shape=shape, mixed_judged=True)
 
 
 def shape_estimated(tracker) -> bool:

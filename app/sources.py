@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from tracker.camera import Intrinsics
-from tracker.clean import reduce_depth
+from tracker.clean import drop_mixed_readings, reduce_depth
 from tracker.model import Pose
 
 from .config import SourceConfig
@@ -103,7 +103,9 @@ class Source:
 def fit_depth(depth: np.ndarray, K: Intrinsics, width: int, height: int) -> tuple[np.ndarray, Intrinsics]:
     """Centre-crop ``depth`` to the aspect of ``width`` x ``height`` and resize it: binned as
     the tracker bins a wide frame (:func:`tracker.clean.reduce_depth`) when the size is a whole
-    multiple of it (a 640 x 480 camera), else nearest-neighbour.
+    multiple of it (a 640 x 480 camera), else nearest-neighbour, after dropping the mixed
+    readings at the camera's resolution (:func:`tracker.clean.drop_mixed_readings`; the
+    app's tracker is told, ``Tracker(mixed_judged=True)``).
 
     Returns the new depth image and its intrinsics (principal point moved by the crop, focal
     lengths scaled, pixel centres kept aligned as :meth:`Intrinsics.scaled` does).
@@ -123,8 +125,10 @@ def fit_depth(depth: np.ndarray, K: Intrinsics, width: int, height: int) -> tupl
         if step > 1 and depth.shape == (height * step, width * step):
             depth = reduce_depth(depth, step, K.fx)
         else:
-            depth = cv2.resize(depth, (width, height), interpolation=cv2.INTER_NEAREST)
+            depth = cv2.resize(drop_mixed_readings(depth, K.fx), (width, height), interpolation=cv2.INTER_NEAREST)
         K = K.scaled(width, height)
+    else:
+        depth = drop_mixed_readings(depth, K.fx)
     return np.ascontiguousarray(depth, dtype=np.float32), K
 
 

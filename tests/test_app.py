@@ -7,6 +7,7 @@ import time
 import wave
 from types import SimpleNamespace
 
+import cv2
 import numpy as np
 import pytest
 
@@ -252,6 +253,32 @@ def test_fit_depth_crops_and_scales_consistently():
     assert out[int(round(v2)), int(round(u2))] == 600.0
     q = backproject(np.array(u2), np.array(v2), np.array(0.6), K2)
     assert np.allclose(q, p, atol=2e-3)
+
+
+def test_fit_depth_drops_mixed_readings_at_the_cameras_resolution():
+    # a ToF camera's 512 x 424 frame is cropped and resized by nearest neighbour, which keeps
+    # single mixed readings as they are: they are dropped at 512 x 384 first, where each is a
+    # single pixel between a near and a far surface (the app's tracker is then told so)
+    from tracker.clean import between_surfaces
+    from tracker.config import CleanConfig
+
+    K = Intrinsics(365.0, 365.0, 255.5, 211.5, 512, 424)
+    rng = np.random.default_rng(0)
+    depth = np.full((424, 512), 1500.0, np.float32)
+    depth[100:300, 150:350] = 600.0
+    ring = np.zeros(depth.shape, bool)
+    ring[99:301, 149:351] = True
+    ring[100:300, 150:350] = False
+    depth[ring] = 1000.0 + rng.uniform(-3.0, 3.0, ring.sum())
+    out, K2 = fit_depth(depth, K, 320, 240)
+    assert (K2.width, K2.height) == (320, 240)
+    assert not np.any((out > 610.0) & (out < 1490.0))         # no mixed reading left
+    assert np.sum(np.abs(out - 600.0) < 10.0) > 0.9 * 200 * 200 * (320 / 512) ** 2
+    plain = cv2.resize(depth[20:404], (320, 240), interpolation=cv2.INTER_NEAREST)
+    assert np.sum((plain > 610.0) & (plain < 1490.0)) > 100      # what the resize alone keeps
+    # a 320 x 240 frame is judged as it is
+    small = depth[::2, ::2][:240, :320].copy()
+    assert between_surfaces(small, 10.0, CleanConfig().between_share).any()
 
 
 def test_fit_depth_bins_a_camera_twice_the_size_as_the_tracker_does():

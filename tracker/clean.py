@@ -36,8 +36,10 @@ each working pixel is the mean of its block's readings that lie on the surface o
 subsampling keeps (within the tolerance above), or none when that reading is a mixed one
 (judged at the input's resolution, where a mixed reading is a single pixel). On one surface
 that halves the range noise of a 2 x 2 block; at a depth edge the other surface's readings
-are left out, so the silhouette stays where subsampling put it (and a binned frame holds
-few readings between surfaces: 0.2 to 3.9 % of those beside a step on the ToF model).
+are left out, so the silhouette stays where subsampling put it. A binned frame is not judged
+again for readings between surfaces: each block takes one surface, so a binned reading between
+two is a steep surface's (on the real SR305 open hand's frame 7, 99 of the 563 binned readings
+beside a step, 18 %, where at 640 x 480 there are 6).
 """
 
 from __future__ import annotations
@@ -93,10 +95,13 @@ def between_surfaces(depth_mm: np.ndarray, tolerance_mm: np.ndarray | float,
     return between > 0
 
 
-def drop_flying_pixels(depth_mm: np.ndarray, fx: float, config: CleanConfig = CleanConfig()) -> np.ndarray:
+def drop_flying_pixels(depth_mm: np.ndarray, fx: float, config: CleanConfig = CleanConfig(),
+                       between: bool = True) -> np.ndarray:
     """A copy of ``depth_mm`` (mm, 0 = no reading) without the readings that too few of their
-    neighbours agree with, and on a frame that mixes those between two surfaces
-    (``config.between_share``; module doc); ``fx`` is the focal length of ``depth_mm`` (px)."""
+    neighbours agree with and, with ``between``, on a frame that mixes, those between two
+    surfaces (``config.between_share``; module doc); ``fx`` is the focal length of
+    ``depth_mm`` (px). A frame binned by :func:`reduce_depth` is passed with ``between``
+    False: its mixed readings were judged at the camera's resolution."""
     d = np.asarray(depth_mm)
     if config.min_support <= 0:
         return d
@@ -104,10 +109,20 @@ def drop_flying_pixels(depth_mm: np.ndarray, fx: float, config: CleanConfig = Cl
     tol = _tolerance_mm(f, fx, config)
     out = d.copy()
     drop = (f > 0) & (neighbour_support(f, tol) < config.min_support)
-    if config.between_share < 1:
+    if between and config.between_share < 1:
         drop |= between_surfaces(f, tol, config.between_share)
     out[drop] = 0
     return out
+
+
+def drop_mixed_readings(depth_mm: np.ndarray, fx: float, config: CleanConfig = CleanConfig()) -> np.ndarray:
+    """A copy of ``depth_mm`` without the readings between two surfaces, on a frame that mixes
+    (:func:`between_surfaces`, ``config.between_share``): for a frame about to be resized,
+    at the camera's resolution, where a mixed reading is a single pixel."""
+    f = np.asarray(depth_mm, np.float32)
+    if config.between_share >= 1:
+        return f
+    return np.where(between_surfaces(f, _tolerance_mm(f, fx, config), config.between_share), np.float32(0), f)
 
 
 def _tolerance_mm(depth_mm: np.ndarray, fx: float, config: CleanConfig) -> np.ndarray:

@@ -98,11 +98,16 @@ class Tracker:
         False keeps ``shape`` as given.
     fix_scale : bool
         When calibrating, keep the scale of ``shape`` and fit only the finger lengths.
+    mixed_judged : bool
+        The frames were resized from the camera's and their mixed readings dropped at its
+        resolution (:func:`app.sources.fit_depth`): readings between two surfaces are then
+        not looked for again (tracker.clean).
     """
 
     def __init__(self, intrinsics: Intrinsics, hand: str = "right", config: TrackerConfig = TrackerConfig(),
                  shape: HandShape | None = None, parse_mode: str = "ours", pose_mode: str = "ours",
-                 fps: float = 30.0, calibrate: bool = True, fix_scale: bool = False):
+                 fps: float = 30.0, calibrate: bool = True, fix_scale: bool = False,
+                 mixed_judged: bool = False):
         if hand not in ("right", "left"):
             raise ValueError(f"hand must be 'right' or 'left', got {hand!r}")
         shape = shape or HandShape()
@@ -114,6 +119,7 @@ class Tracker:
         self.K = intrinsics if s == 1 else intrinsics.scaled(intrinsics.width // s, intrinsics.height // s)
         intrinsics = self.K
         self.config = config
+        self._mixed_judged = mixed_judged
         self.model = HandModel(HandShape(scale=shape.scale, finger_scale=shape.finger_scale, hand=hand))
         self.detector = HandDetector(intrinsics, config.detect)
         self.parser = HandParser(intrinsics, self.model, config.parse)
@@ -182,7 +188,9 @@ class Tracker:
         t_start = time.perf_counter()
         if s > 1:   # pixel (u', v') of the working image is the centre of the input's block
             depth_mm = reduce_depth(depth_mm, s, Ki.fx, self.config.clean)
-        depth_mm = drop_flying_pixels(depth_mm, self.K.fx, self.config.clean)
+        # a binned frame's mixed readings were judged at the camera's resolution (tracker.clean)
+        depth_mm = drop_flying_pixels(depth_mm, self.K.fx, self.config.clean,
+                                      between=s == 1 and not self._mixed_judged)
         timing = {"clean": (time.perf_counter() - t_start) * 1e3}
         frame = self.frame
         self.frame += 1
