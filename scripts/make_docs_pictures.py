@@ -195,6 +195,38 @@ def held_still_picture(out: Path, frame: int = 5, showings=(0, 5, 10, 20, 29)) -
     viz.save_png(out, viz.grid(tiles, columns=len(showings)))
 
 
+def start_scale_picture(out: Path) -> None:
+    """The first frame of hands smaller than the model, started at the model's scale only and
+    at the scales the open hand suggests (ShapeConfig.start_scale_step): the fitted model over
+    the depth, with the mean error of the finger angles."""
+    from dataclasses import replace
+
+    from tracker import bench_variation as bv
+    from tracker.config import TrackerConfig
+    from tracker.fit import segment_hand
+    from tracker.model import FINGER_ANGLE_INDEX
+    from tracker.pipeline import Tracker
+
+    base = TrackerConfig()
+    rows = (("scale 1 only", replace(base, shape=replace(base.shape, start_scale_step=10.0))),
+            ("with its scales", base))
+    tiles = []
+    for cell in (bv.Cell("abduction", "scale", scale=0.9), bv.Cell("two-finger", "scale", scale=0.85)):
+        K = Intrinsics.kinect_qvga()
+        p = cell.poses(1)[0]
+        with Renderer(K, HandModel(cell.shape), background_mm=BACKGROUND_MM) as scene:
+            depth = KinectNoise().apply(scene.render(p, with_points=False).depth_mm, np.random.default_rng(1))
+        for name, cfg in rows:
+            with Tracker(K, config=cfg) as tr:
+                s = tr.update(depth)
+                with Renderer(K, tr.model) as show:
+                    labels = show.render(s.pose, with_points=False).labels
+            err = np.degrees(np.abs(s.pose.angles - p.angles))[FINGER_ANGLE_INDEX].mean()
+            pic = viz.fit_picture(depth, segment_hand(depth, K).mask, labels)
+            tiles.append(viz.fit_tile(pic, 260, f"hand {cell.scale:g}, {name}: {s.shape.scale:.2f}, {err:.1f} deg"))
+    viz.save_png(out, viz.grid(tiles, columns=4))
+
+
 if __name__ == "__main__":
     docs = ROOT / "docs"
     docs.mkdir(exist_ok=True)
@@ -204,5 +236,6 @@ if __name__ == "__main__":
     fits = sr305_fit_pictures(docs)
     variation_fit_picture(docs / "fit_variations.png")
     held_still_picture(docs / "fit_held_still.png")
+    start_scale_picture(docs / "start_scales.png")
     print("wrote docs/hand_model.png, docs/synthetic_sequences.png, docs/sr305_detection.png, "
-          + ", ".join(str(p.relative_to(ROOT)) for p in fits) + ", docs/fit_variations.png, docs/fit_held_still.png")
+          + ", ".join(str(p.relative_to(ROOT)) for p in fits) + ", docs/fit_variations.png, docs/fit_held_still.png, docs/start_scales.png")

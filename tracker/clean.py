@@ -25,9 +25,9 @@ surface has the step on one side only. Only on frames that mix, where such readi
 least ``between_share`` of those beside a step: on the ToF camera model 29 to 36 %, on the
 SR305 (real and modelled) and the Kinect model 0 to 6.5 %, the few there lying on steep
 surfaces. (Measured on the ToF model: 99 % of the flying readings around a hand dropped,
-against 83 %; its grasp cell of ``bench variation`` 1.71 -> 1.1 deg. Dropped on the real
-SR305 frames as well, the 0 to 5 a frame changed which start won on two of the eleven gesture
-frames, and frame 9's tips went from 5 to 2 held still.)
+against 83 %; its grasp cell of ``bench variation`` 1.71 -> 1.28 deg. Applied on every frame,
+the 0 to 5 readings a real SR305 frame has changed which start won on two of its eleven
+gesture frames.)
 
 A frame wider than the tracker's working width is reduced by a whole factor (a 512 x 424
 time-of-flight frame to 256 x 212, a 640 x 480 one to 320 x 240). Subsampling kept one

@@ -20,7 +20,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .config import FingertipConfig
+from .config import FingertipConfig, ShapeConfig
 from .detect import Detection
 from .fingertips import Fingertip
 from .graph import SearchGraph, pixel_graph
@@ -132,3 +132,17 @@ def reach_scale(tips: dict[str, Fingertip], det: Detection, model: HandModel) ->
     reach = np.linalg.norm(kin.fingertips, axis=1)
     seen = np.array([np.linalg.norm(tips[f].position - det.palm_center) for f in FINGERS])
     return float(model.shape.scale * np.median(seen / np.maximum(reach, 1e-9)))
+
+
+def start_scales(tips: dict[str, Fingertip], det: Detection, model: HandModel,
+                 config: ShapeConfig = ShapeConfig()) -> list[float]:
+    """The scales a start on this open hand tries: ``model``'s, and those the detected palm
+    circle's radius (against ``config.palm_radius_m``, the model's at scale 1) and the
+    fingers' reach (:func:`reach_scale`) suggest, each when it differs from those before it
+    by more than ``config.start_scale_step``; within ``config.scale_range``."""
+    out = [model.shape.scale]
+    for guess in (det.palm_radius_m / config.palm_radius_m, reach_scale(tips, det, model)):
+        guess = float(np.clip(guess, *config.scale_range))
+        if all(abs(guess / s - 1.0) > config.start_scale_step for s in out):
+            out.append(guess)
+    return out

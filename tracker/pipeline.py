@@ -25,7 +25,7 @@ from .fit import Fit, FitMeasure, HandPoints, reference_pieces, region_points
 from .hypotheses import start_poses
 from .model import (ANGLE_NAMES, FINGERS, HandModel, HandShape, Pose, euler_to_matrix, matrix_to_euler,
                     rotation_angle)
-from .open_hand import open_hand_fingertips, open_hand_pose, reach_scale
+from .open_hand import open_hand_fingertips, open_hand_pose, start_scales
 from .parse import HandParser
 from .pose import PoseEstimator
 from .refine import FrameData, PoseRefiner, image_offsets
@@ -262,25 +262,16 @@ class Tracker:
 
     def _start_scales(self, det: Detection) -> list[float]:
         """The scales a start tries: the current one and, before the shape is estimated, on
-        an open hand, those its palm circle's radius and its fingers' reach suggest
-        (:func:`~tracker.open_hand.reach_scale`) when they differ from it by more than
-        ``ShapeConfig.start_scale_step``. The score of each start's fit chooses (a start on a
-        hand 10 % smaller than the model otherwise bends the model's fingers to its tips, and
-        the shape's estimate takes a second to undo it; one 20 % smaller goes astray)."""
-        est, cfg, cur = self.shape_estimator, self.config.shape, self.model.shape.scale
+        an open hand, those its palm circle and its fingers' reach suggest
+        (:func:`~tracker.open_hand.start_scales`); the fit of each start chooses. (A start on
+        a hand 10 % smaller than the model otherwise bends the model's fingers to its tips,
+        and the shape's estimate takes a second to undo it; one 20 % smaller goes astray.)"""
+        est, cur = self.shape_estimator, self.model.shape.scale
         if est.frozen or est.steps or est.fix_scale or det.palm_radius_m <= 0:
             return [cur]
         # only an open hand: fingers folded over the palm widen its circle
         tips = open_hand_fingertips(det, self.K.fx, self.config.fingertips, cur)
-        if tips is None:
-            return [cur]
-        out = [cur]
-        for guess in (det.palm_radius_m / cfg.palm_radius_m,
-                      reach_scale(tips, det, self.model)):
-            guess = float(np.clip(guess, *cfg.scale_range))
-            if all(abs(guess / s - 1.0) > cfg.start_scale_step for s in out):
-                out.append(guess)
-        return out
+        return [cur] if tips is None else start_scales(tips, det, self.model, self.config.shape)
 
     def _stages(self) -> tuple:
         """The stages that depend on the hand's shape (restored by :meth:`_use_stages`)."""
