@@ -251,3 +251,17 @@ class FakeRealSense:
 
     def stop(self):
         self.stopped = True
+
+
+def plate_with_mixed_ring(size, box, near=600.0, far=1000.0, mixed=800.0, seed=0):
+    """A depth frame (rows, columns ``size``) of a wall at ``far`` mm with a plate at ``near``
+    over ``box`` (v0, v1, u0, u1), whose outermost ring of pixels reads ``mixed`` +- 3 mm: mixed
+    readings that agree with each other. Returns the frame and the ring's mask."""
+    v0, v1, u0, u1 = box
+    d = np.full(size, far, np.float32)
+    d[v0:v1, u0:u1] = near
+    ring = np.zeros(d.shape, bool)
+    ring[v0 - 1:v1 + 1, u0 - 1:u1 + 1] = True
+    ring[v0:v1, u0:u1] = False
+    d[ring] = mixed + np.random.default_rng(seed).uniform(-3.0, 3.0, ring.sum())
+    return d, ring

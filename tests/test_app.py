@@ -23,7 +23,8 @@ from tracker.camera import Intrinsics, backproject, project
 from tracker.model import FINGERS
 
 from .conftest import ROOT
-from .fakes import FakeQueue, FakeTracker, camera_frames, oak_intrinsics, wait_for, write_recording
+from .fakes import (FakeQueue, FakeTracker, camera_frames, oak_intrinsics, plate_with_mixed_ring, wait_for,
+                    write_recording)
 
 
 # --------------------------------------------------------------------------- water
@@ -263,13 +264,7 @@ def test_fit_depth_drops_mixed_readings_at_the_cameras_resolution():
     from tracker.config import CleanConfig
 
     K = Intrinsics(365.0, 365.0, 255.5, 211.5, 512, 424)
-    rng = np.random.default_rng(0)
-    depth = np.full((424, 512), 1500.0, np.float32)
-    depth[100:300, 150:350] = 600.0
-    ring = np.zeros(depth.shape, bool)
-    ring[99:301, 149:351] = True
-    ring[100:300, 150:350] = False
-    depth[ring] = 1000.0 + rng.uniform(-3.0, 3.0, ring.sum())
+    depth, ring = plate_with_mixed_ring((424, 512), (100, 300, 150, 350), far=1500.0, mixed=1000.0)
     out, K2 = fit_depth(depth, K, 320, 240)
     assert (K2.width, K2.height) == (320, 240)
     assert not np.any((out > 610.0) & (out < 1490.0))         # no mixed reading left

@@ -12,6 +12,8 @@ from tracker.noise import ToFNoise
 from tracker.render import Renderer
 from tracker.synth import BACKGROUND_MM, sequence_poses
 
+from .fakes import plate_with_mixed_ring
+
 FX = 285.0
 
 
@@ -51,13 +53,7 @@ def test_mixed_readings_that_agree_with_each_other_go_too():
     # footprint at about the same place): each has neighbours on its own "surface", so the
     # support test keeps them; each also has the plate nearer and the wall farther, which no
     # reading on either surface has
-    rng = np.random.default_rng(4)
-    d = np.full((80, 100), 1000.0, np.float32)
-    d[20:60, 30:70] = 600.0
-    ring = np.zeros(d.shape, bool)
-    ring[19:61, 29:71] = True
-    ring[20:60, 30:70] = False
-    d[ring] = 800.0 + rng.uniform(-3.0, 3.0, ring.sum())
+    d, ring = plate_with_mixed_ring((80, 100), (20, 60, 30, 70), seed=4)
     assert np.all(drop_flying_pixels(d, FX, CleanConfig(between_share=1.0))[ring] > 0)
     out = drop_flying_pixels(d, FX)
     assert np.all(out[ring] == 0)
