@@ -274,6 +274,33 @@ def test_a_first_start_tries_the_scale_the_open_hand_suggests(scale, hand):
     assert err.mean() < 3.0, np.round(err, 1)
 
 
+def test_the_shape_learns_from_folded_fingers_once_near():
+    """The shape summed only frames with 3 straight fingers; a grasp shows them for its first
+    24 frames, and a finger too long is bent a little to fit an open frame, so its length
+    hardly shows there: the grasp with finger draw #2 settled 1.4 % off (median over the
+    fingers, 2.4 % the worst), and its fist phase took 2.4 deg of local error against 1.3 for
+    the nominal hand. Once the estimate has come near the answer, frames with folded fingers
+    are summed too (ShapeConfig.folded_once_near). Measured over these 100 frames, from frame
+    70 on: 0.39 % and 0.87 %, 42 folded frames summed (without: 1.39 % and 2.41 %, none)."""
+    from tracker.bench_variation import Cell, shape_errors
+
+    cell = Cell("grasp", "fingers", seed=2)
+    poses = cell.poses(100)
+    rng = np.random.default_rng(1)
+    folded, shapes = 0, []
+    with Renderer(K, HandModel(cell.shape), background_mm=BACKGROUND_MM) as scene, Tracker(K) as tr:
+        pip = [ANGLE_NAMES.index(f"{f}_pip_flex") for f in ("index", "middle", "ring", "pinky")]
+        for p in poses:
+            est = tr.shape_estimator
+            before = (est.frames, est.steps)
+            s = tr.update(KinectNoise().apply(scene.render(p, with_points=False).depth_mm, rng))
+            folded += np.degrees(p.angles[pip]).mean() > 60 and (est.frames, est.steps) != before
+            shapes.append(s.shape)
+    err = shape_errors(shapes, cell.shape, after=70)
+    assert folded > 20
+    assert err["finger_error_pct"] < 0.8 and err["worst_finger_error_pct"] < 1.5, err
+
+
 def test_wrong_frame_size_is_a_clear_error():
     with Tracker(K) as tr, pytest.raises(ValueError, match="320 x 240"):
         tr.update(np.zeros((100, 100)))

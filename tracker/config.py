@@ -365,6 +365,8 @@ class ShapeConfig:
     #: (mean flexion of their joints under straight_deg)
     straight_fingers: int = 3
     straight_deg: float = 30.0
+    #: once a step has come near the answer, frames with folded fingers are summed too
+    folded_once_near: bool = True
     #: a frozen shape thaws when the fit stays bad this many frames
     thaw_after: int = 45
     #: before the shape is estimated, a start on an open hand also tries the scales that the

@@ -434,8 +434,9 @@ class Tracker:
         return {f: tips[f] for f, ok in zip(names, near) if ok} or None
 
     def _calibrate(self, state: HandState, data: FrameData) -> None:
-        """Sum this frame into the shape's estimate when it shows the open hand well; step
-        the shape when enough frames are summed (tracker.shape)."""
+        """Sum this frame into the shape's estimate when it fits and shows the open hand well
+        (once the estimate came near, any frame that fits); step the shape when enough frames
+        are summed (tracker.shape)."""
         est, cfg = self.shape_estimator, self.config.shape
         if est.frozen:
             if self._bad >= cfg.thaw_after:
@@ -444,7 +445,9 @@ class Tracker:
         if not state.fit.ok:
             return
         flex = np.degrees(self.refiner.chains.free_of(state.pose.angles)[:, [0, 2]]).mean(1)
-        if (flex < cfg.straight_deg).sum() < cfg.straight_fingers:
+        # until the estimate first comes near the answer, only frames that show the fingers
+        # straight; from then on any frame that fits (a folded finger's segments show its length)
+        if not (cfg.folded_once_near and est.came_near) and (flex < cfg.straight_deg).sum() < cfg.straight_fingers:
             return
         est.add(*self.refiner.shape_system(state.pose, data))
         if est.due:

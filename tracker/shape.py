@@ -2,7 +2,9 @@
 
 The model is one adult hand; a hand 8 % smaller already triples the paper's error. Following
 the online personalization of Tkach et al. (2017), the shape is fitted to the same energy as
-the pose (:mod:`tracker.refine`): on each frame that shows the open hand well, the normal
+the pose (:mod:`tracker.refine`): on each frame that shows the open hand well (and, once the
+estimate has come near the answer, on any frame that fits: a folded finger's segments show
+its length, where a straight one too long is bent a little to fit), the normal
 equations of a shape change, with that frame's pose marginalized out
 (:meth:`~tracker.refine.PoseRefiner.shape_system`), are summed; after ``window`` such frames
 the summed system gives the shape step, the model is rebuilt with it and the sums start
