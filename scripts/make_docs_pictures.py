@@ -211,8 +211,8 @@ def start_scale_picture(out: Path) -> None:
     rows = (("scale 1 only", replace(base, shape=replace(base.shape, start_scale_step=10.0))),
             ("with its scales", base))
     tiles = []
+    K = Intrinsics.kinect_qvga()
     for cell in (bv.Cell("abduction", "scale", scale=0.9), bv.Cell("two-finger", "scale", scale=0.85)):
-        K = Intrinsics.kinect_qvga()
         p = cell.poses(1)[0]
         with Renderer(K, HandModel(cell.shape), background_mm=BACKGROUND_MM) as scene:
             depth = KinectNoise().apply(scene.render(p, with_points=False).depth_mm, np.random.default_rng(1))

@@ -170,7 +170,6 @@ def test_tracker_estimates_the_hand_scale(scale):
     assert s.to_json()["hand_shape"]["scale"] == pytest.approx(shape.scale)
 
 
-
 def test_the_shape_prior_counts_once_a_window_not_once_a_frame():
     """Frames whose energy is an exact quadratic in the shape, each finger's information a
     third of its prior's (as measured on renders: H about 1e-5 a frame on the diagonal against

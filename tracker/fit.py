@@ -429,8 +429,7 @@ def reference_pieces(depth_mm: np.ndarray, mask: np.ndarray, reference, tol_mm: 
     valid = d > 0
     pieces = (valid & ~mask & ~depth_steps(d, valid, jump_mm)).astype(np.uint8)
     n, comp = cv2.connectedComponents(pieces, connectivity=8)
-    ids = np.unique(comp[seeds & (pieces > 0)])
-    ids = ids[ids > 0]
+    ids = np.unique(comp[seeds & (pieces > 0)])      # labels of pieces' pixels: never 0
     if not len(ids):                # only readings on depth steps: edge noise, not a piece
         return np.zeros_like(seeds)
     ids = ids[np.bincount(comp.ravel(), minlength=n)[ids] <= max_px]
