@@ -121,3 +121,22 @@ def test_palm_center_is_behind_the_skin(K):
     assert np.linalg.norm(det.palm_center - p.palm_center) < 0.012
     u, v = det.palm_px
     assert np.allclose(det.palm_surface, backproject(u, v, -det.palm_surface[2], K))
+
+
+@pytest.mark.parametrize("z", [-0.8, -0.9])
+def test_far_upright_arm_the_palm_not_the_forearms_end(z):
+    """Far from a ToF camera the whole upright forearm is in view, its end as near as the hand:
+    the palm is searched around each cluster of the nearest readings, not their mean (which
+    fell on the forearm, 0.38 m below the palm, and the tracker followed the forearm's end)."""
+    from tracker.noise import noise_model
+
+    sensor = noise_model("tof")
+    K = sensor.camera
+    p = Pose(palm_center=[-0.013, -0.006, z])
+    with Renderer(K, background_mm=BACKGROUND_MM) as r:
+        d = sensor.apply(r.render(p, with_points=False).depth_mm, np.random.default_rng(1))
+    bottom = np.flatnonzero((d > 0) & (d < 1500))[-1] // d.shape[1]
+    assert bottom < d.shape[0] - 5, "the forearm's end must lie in the frame"
+    det = detect(d, K)
+    assert det.found, det.reason
+    assert np.linalg.norm(det.palm_center - p.palm_center) < 0.02

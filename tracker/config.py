@@ -28,6 +28,9 @@ class DetectConfig:
     palm_radius_m: tuple[float, float] = (0.018, 0.065)
     #: the hand region keeps pixels within this 3D distance of the palm centre (m, scale 1)
     hand_radius_m: float = 0.17
+    #: at most this many clusters of an object's nearest readings seed the palm search (a far
+    #: upright arm's hand and forearm end are about as near)
+    near_clusters: int = 3
     #: thick pixels (distance to the contour > this share of the palm radius) outside the palm
     #: circle mark the forearm's side
     forearm_thickness: float = 0.5

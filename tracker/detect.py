@@ -239,10 +239,10 @@ class HandDetector:
         if prediction is not None and self._last_depth > 0:
             anchor_z = max(z0, self._last_depth - 0.5 * cfg.palm_band_m * 1e3)
             su, sv = np.array([prediction[0]]), np.array([prediction[1]])
-            seed = backproject(su, sv, np.array([self._last_depth * 1e-3]), K).mean(0)
+            seed = backproject(su, sv, np.array([self._last_depth * 1e-3]), K)
         else:
             sv, su = _nonzero(obj & (d < z0 + cfg.jump_mm))
-            seed = backproject(su, sv, d[sv, su] * 1e-3, K).mean(0)
+            seed = self._near_seeds(backproject(su, sv, d[sv, su] * 1e-3, K), d[sv, su])
         near = obj & (d < anchor_z + cfg.palm_band_m * 1e3)
         # pixels without a reading (dropouts along the hand's own depth steps) are filled when
         # the hand surrounds them; real gaps (between fingers) hold readings and stay open
@@ -258,7 +258,10 @@ class HandDetector:
         dt_all = cv2.distanceTransform(np.pad(near_u8, 1), cv2.DIST_L2, 5)[1:-1, 1:-1]
         nv, nu = _nonzero(near_u8)
         dz = np.where(d[nv, nu] > 0, d[nv, nu], anchor_z) * 1e-3
-        reach = np.linalg.norm(backproject(nu, nv, dz, K) - seed, axis=1) < cfg.hand_radius_m * self.scale
+        pts = backproject(nu, nv, dz, K)
+        reach = np.zeros(len(pts), bool)
+        for c in seed:
+            reach |= np.linalg.norm(pts - c, axis=1) < cfg.hand_radius_m * self.scale
         dt = np.zeros_like(dt_all)
         dt[nv[reach], nu[reach]] = dt_all[nv[reach], nu[reach]]
         dt[~(obj & (d > 0))] = 0.0          # the centre itself must be a reading of the object
@@ -326,6 +329,23 @@ class HandDetector:
             return out
         out.update(ok=True, why="")
         return out
+
+    def _near_seeds(self, points: np.ndarray, depth_mm: np.ndarray) -> np.ndarray:
+        """Centres of the clusters of an object's nearest readings, nearest cluster first.
+
+        An arm held upright far from the camera has its hand and its forearm's end about as
+        near: the mean of all near readings falls on the forearm, a hand's reach from the palm.
+        Each cluster gathers the readings within a hand's reach of the nearest one left.
+        """
+        reach = self.cfg.hand_radius_m * self.scale
+        left = np.argsort(depth_mm, kind="stable")
+        seeds = []
+        while len(left) and len(seeds) < self.cfg.near_clusters:
+            p = points[left]
+            member = np.linalg.norm(p - p[0], axis=1) < reach
+            seeds.append(p[member].mean(0))
+            left = left[~member]
+        return np.array(seeds)
 
     def _candidates(self, d: np.ndarray, prediction: np.ndarray | None):
         """The frame's objects (nearest first), their palms, z0, and the index of the hand
