@@ -10,7 +10,8 @@ import pytest
 from tracker.camera import Intrinsics, project
 from tracker.evaluate import evaluate, read_track
 from tracker.io import RecordingReader
-from tracker.model import ANGLE_NAMES, FINGER_ANGLE_INDEX, FINGERS, HandModel, HandShape, Pose, euler_to_matrix
+from tracker.model import (ANGLE_NAMES, FINGER_ANGLE_INDEX, FINGERS, HandModel, HandShape, Pose, euler_to_matrix,
+                           matrix_to_euler, rotation_angle)
 from tracker.pipeline import Tracker
 from tracker.chains import FingerChains
 from tracker.palm import palm_normal, palm_plane_inliers, rotation_from_vectors
@@ -255,6 +256,46 @@ def test_a_tilted_palm_is_tracked_without_restarts():
     assert starts <= 2, starts
     assert len(turns) > 30 and np.median(turns) < 10.0 and max(turns) < 25.0, np.round(turns, 1)
     assert np.median(naive) > 25.0, np.round(naive, 1)      # what the old test compared
+
+
+def test_the_global_error_counts_one_rotation_named_two_ways():
+    """Beyond ry = +-90 deg the tracker names a rotation (rx + 180, 180 - ry, rz + 180) where
+    its truth says (rx, ry, rz): the same rotation, 0 deg off, not 180 on two axes."""
+    from tracker.evaluate import frame_errors
+
+    truth = {"hand_found": True, "angles_deg": {}, "global_rotation_deg": [2.0, 149.0, -3.0],
+             "palm_center": [0.0, 0.0, -0.5], "fingertips": {}, "model_fingertips": {}}
+    named = np.degrees(matrix_to_euler(euler_to_matrix(*np.radians([2.0, 149.0, -3.0]))))
+    assert abs(named[1]) < 90.0                       # the tracker's own naming
+    line = dict(truth, global_rotation_deg=list(named + [0.5, -0.5, 1.0]))
+    assert np.allclose(frame_errors(line, truth)["global_deg"], [0.5, 0.5, 1.0], atol=1e-6)
+    line = dict(truth, global_rotation_deg=[2.0, 140.0, -3.0])    # a real 9 deg off
+    assert np.allclose(frame_errors(line, truth)["global_deg"], [0.0, 9.0, 0.0], atol=1e-6)
+
+
+def test_a_palm_turned_through_edge_on_stays_tracked():
+    """An open hand turning its palm from the camera to edge-on and on to 115 deg (the back of
+    the hand half toward the camera). Edge-on, the palm's inscribed circle is its thickness,
+    13 to 18 mm, under the detector's bound of 18 mm: the hand was lost at ry 90 to 103 deg and
+    started again, taken for the back of a hand, 172 to 178 deg off on every later frame. While
+    tracking, the bound is 9 mm (DetectConfig.tracked_palm_radius_min_m): measured, every frame
+    found, the rotation within 1.0 deg."""
+    from tracker.synth import _min_jerk
+
+    n = 45
+    ry = np.radians(115) * _min_jerk(np.arange(n) / (n - 1))
+    rng = np.random.default_rng(1)
+    found, errs = 0, []
+    with Renderer(K, HandModel(), background_mm=BACKGROUND_MM) as scene, Tracker(K) as tr:
+        for i, a in enumerate(ry):
+            p = Pose([0.0, 0.0, -0.55], [0.0, a, 0.0])
+            s = tr.update(KinectNoise().apply(scene.render(p, with_points=False).depth_mm, rng), t=i / 30)
+            found += s.hand_found
+            if s.hand_found:
+                errs.append(np.degrees(rotation_angle(euler_to_matrix(*s.pose.rotation) @
+                                                      euler_to_matrix(*p.rotation).T)))
+    assert found == n, found
+    assert max(errs) < 4.0, np.round(errs, 1)
 
 
 @pytest.mark.parametrize("scale,hand", [(0.88, "right"), (1.12, "left")])

@@ -26,6 +26,9 @@ class DetectConfig:
     palm_band_m: float = 0.15
     #: plausible radius of the largest inscribed palm circle (m), for a hand of scale 1
     palm_radius_m: tuple[float, float] = (0.018, 0.065)
+    #: the smallest palm circle while tracking (m, scale 1): a palm turned edge-on shows only
+    #: its thickness, an inscribed circle of 13 to 18 mm radius
+    tracked_palm_radius_min_m: float = 0.009
     #: the hand region keeps pixels within this 3D distance of the palm centre (m, scale 1)
     hand_radius_m: float = 0.17
     #: at most this many clusters of an object's nearest readings seed the palm search (a far

@@ -322,6 +322,8 @@ class HandDetector:
         z = _percentile(d[sub][disk], cfg.palm_depth_percentile) if disk.any() else float(d[pv, pu])
         r_m = r_px * z * 1e-3 / K.fx
         lo, hi = (x * self.scale for x in cfg.palm_radius_m)
+        if prediction is not None and self._last_radius > 0:
+            lo = cfg.tracked_palm_radius_min_m * self.scale    # a tracked palm turned edge-on
         out.update(z=z, r_m=r_m)
         if not lo <= r_m <= hi:
             size = "small (too far, or not a hand)" if r_m < lo else "large (not a hand)"

@@ -116,11 +116,16 @@ def frame_errors(track: dict, truth: dict) -> dict | None:
         return np.array([line["angles_deg"].get(n, 0.0) for n in names])
 
     a, b = angles(track, FINGER_ANGLE_NAMES), angles(truth, FINGER_ANGLE_NAMES)
-    rot = np.asarray(track["global_rotation_deg"]) - np.asarray(truth["global_rotation_deg"])
+    # ZYX angles (rx, ry, rz) and (rx + 180, 180 - ry, rz + 180) are one rotation: beyond
+    # ry = +-90 deg a tracker and its truth may name it either way; the nearer naming counts
+    g = np.asarray(truth["global_rotation_deg"], float)
+    rots = [np.asarray(track["global_rotation_deg"], float) - t
+            for t in (g, g * [1, -1, 1] + [180.0, 180.0, 180.0])]
+    rot = min(((r + 180.0) % 360.0 - 180.0 for r in rots), key=lambda r: np.abs(r).max())
     # the paper's local pose error is over its 21 finger angles; the wrist is reported apart
     out = {"local_deg": float(np.mean(np.abs(a - b))),
            "wrist_deg": np.abs(angles(track, WRIST_ANGLES) - angles(truth, WRIST_ANGLES)).tolist(),
-           "global_deg": np.abs((rot + 180.0) % 360.0 - 180.0).tolist(),
+           "global_deg": np.abs(rot).tolist(),
            "palm_mm": float(np.linalg.norm(np.subtract(track["palm_center"], truth["palm_center"])) * 1e3)}
     visible = found = 0
     errs, false = [], 0
