@@ -106,3 +106,30 @@ def test_cli_errors(args, words):
     res = subprocess.run([sys.executable, "-m", "tracker", "bench", *args], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)
     one_line_error(res, *words)
+
+
+def test_motion_cells_hold_what_the_benchmarks_lack():
+    """``bench motions``: held gestures within the joint limits, the distances, turns and
+    cameras the cells claim, and a clear error for an unknown gesture."""
+    from tracker.bench_motions import CELLS as MOTION_CELLS
+    from tracker.synth import GESTURES, gesture_poses
+
+    table = load_table()
+    lo, hi = np.radians(table.lower_deg), np.radians(table.upper_deg)
+    for cell in MOTION_CELLS:
+        poses = cell.poses(210)
+        a = np.array([p.angles for p in poses])
+        assert len(poses) == 210 and (a >= lo - 1e-9).all() and (a <= hi + 1e-9).all(), cell.name
+        z = -np.array([p.palm_center[2] for p in poses])
+        assert abs(np.median(z) - cell.distance_m) < 0.05, cell.name
+        ry = np.degrees(np.abs([p.rotation[1] for p in poses])).max()
+        assert ry > 0.8 * cell.turn_deg, cell.name
+    assert {c.noise for c in MOTION_CELLS} == {"kinect", "tof", "sr305"}
+    assert {c.hand for c in MOTION_CELLS} == {"right", "left"}
+    # each gesture is held: the pointing hand's index straight, the others folded
+    point = gesture_poses(["point"], frames=int(1.3 * 30), drift_deg=(0, 0, 0))[-1].angles
+    assert abs(point[ANGLE_INDEX["index_mcp_flex"]]) < 1e-6
+    assert np.degrees(point[ANGLE_INDEX["middle_mcp_flex"]]) > 80
+    assert set(GESTURES) >= {"point", "v", "pinch", "fist", "thumb-up"}
+    with pytest.raises(ValueError, match="unknown gesture 'wave'"):
+        gesture_poses(["wave"])

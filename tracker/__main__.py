@@ -243,6 +243,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.name == "variation":
         kw.update(quick=args.quick, sequences=args.sequence, plots=args.plots,
                   progress=lambda it, desc: _progress(desc)(it))
+    elif args.name == "motions":
+        kw.update(progress=lambda it, desc: _progress(desc)(it))
     elif args.name == "tracker":
         kw.update(sequences=args.sequence, plots=args.plots, noises=args.noise,
                   progress=lambda it, desc: _progress(desc)(it))
@@ -353,7 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "Without a name: the whole tracker on the six sequences, clean and noisy, "
                        "beside the paper's figures.")
     s.add_argument("name", nargs="?", default="tracker",
-                   choices=("tracker", "real", "render", "parsing", "fingertips", "variation"),
+                   choices=("tracker", "real", "render", "parsing", "fingertips", "variation", "motions"),
                    help="tracker (default): "
                    "the whole tracker, pose errors and speed per stage, then the real recordings; "
                    "real: the real recordings of assets/real, label-free, and each annotated frame held "
@@ -361,13 +363,16 @@ def build_parser() -> argparse.ArgumentParser:
                    "speed at 320 x 240; parsing: detection + hand parsing on the six sequences "
                    "(Table 1); fingertips: fingertip localization with its ablations; variation: "
                    "the six motions crossed with hand scales, finger lengths, the left hand, wrist "
-                   "bends, palm tilts and the camera noise models (about 15 min; --quick: 2 to 3)")
+                   "bends, palm tilts and the camera noise models (about 15 min; --quick: 2 to 3); "
+                   "motions: held gestures (pointing, V, pinch, fist, thumb up) with hand sizes, "
+                   "cameras, distances of 0.35 to 1 m and palm turns to 150 deg (about 8 min)")
     s.add_argument("--noise", action="append", choices=("kinect", "none"),
                    help="tracker: only this noise (repeatable; default: both)")
     s.add_argument("--plots", metavar="DIR", help="tracker, variation: write error curves and "
                    "frame strips (tracker) or per-cell bars and curves (variation) here")
     s.add_argument("--frames", type=int, default=None,
-                   help="frames per sequence (default: all; render: 300; variation: 150 per cell)")
+                   help="frames per sequence (default: all; render: 300; variation: 150 per cell; "
+                   "motions: 210 per cell)")
     s.add_argument("--quick", action="store_true",
                    help="variation: one cell of each kind, 45 frames each")
     s.add_argument("--step", type=int, default=None,

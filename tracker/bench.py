@@ -336,6 +336,10 @@ def run(name: str, json_path: str | None = None, **kw) -> dict:
         from .bench_variation import bench_variation, print_variation
 
         fn, show = bench_variation, print_variation
+    elif name == "motions":
+        from .bench_motions import bench_motions, print_motions
+
+        fn, show = bench_motions, print_motions
     else:
         fn, show = BENCHES[name]
     res = fn(**kw)

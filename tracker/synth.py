@@ -4,6 +4,8 @@ Each sequence is a list of :class:`~tracker.model.Pose`, smooth in time (minimum
 between key poses), inside the static limits and, for the global rotation, inside the ranges of
 the paper's eq. (1). :func:`render_sequence` renders any pose list to a recording with a
 ``labels/`` folder and a ``gt.jsonl`` holding the track-output keys of docs/conventions.md.
+:func:`gesture_poses` makes motions the paper's sequences lack: held gestures (pointing, V,
+a pinch, thumb up ...), far and near hands, the palm turned past edge-on.
 
 The noise models (:mod:`tracker.noise`) imitate a Kinect v1 class structured-light sensor
 (``kinect``), a Kinect v2 / Azure Kinect class time-of-flight one (``tof``) and the Intel
@@ -154,6 +156,56 @@ def sequence_poses(name: str, seed: int = 0, fps: float = FPS,
         rot = _rotation_sweep(t)
     else:   # a hand held in the air is never quite still
         rot = _wander(t, rng, np.radians([4.0, 4.0, 8.0]))
+    return [Pose(c, r, a) for c, r, a in zip(centers, rot, angles)]
+
+
+#: held gestures beyond the six sequences (tracker.bench_motions): each from and back to the
+#: open hand
+GESTURES = {
+    "point": _flexed(["thumb", "middle", "ring", "pinky"]),
+    "v": _flexed(["thumb", "ring", "pinky"], base=dict(index_mcp_abd=12, middle_mcp_abd=-6)),
+    "three": _flexed(["thumb", "pinky"], base=dict(index_mcp_abd=6)),
+    "pinch": _angles(thumb_cmc_flex=30, thumb_cmc_abd=25, thumb_mcp_flex=25, index_mcp_flex=45,
+                     index_pip_flex=55),
+    "fist": FIST,
+    "thumb-up": _flexed(["index", "middle", "ring", "pinky"]),
+    "open": OPEN,
+}
+
+
+def gesture_poses(gestures: Iterable[str], frames: int | None = None, seed: int = 0,
+                  drift_deg=(25.0, 25.0, 45.0), distance_m: float = 0.55, turn_deg: float = 0.0,
+                  wrist_deg=None, fps: float = FPS) -> list[Pose]:
+    """Poses of held ``gestures`` (names of :data:`GESTURES`), each from and back to the open
+    hand: 0.6 s to it, held 0.4 s, 0.6 s back, 0.3 s open.
+
+    ``drift_deg``: amplitudes of the global rotation's slow drift (rx, ry, rz); ``turn_deg``:
+    the palm also turns about the hand's long axis (ry) by +-turn_deg over 6 s (rx's drift
+    then a third); ``wrist_deg``: (flex, dev) amplitudes of wrist bends; ``distance_m`` of the
+    palm from the camera. The first 1.5 s ramp the rotation in from rest.
+    """
+    keys, t = [(0.0, OPEN)], 0.5
+    for name in gestures:
+        if name not in GESTURES:
+            raise ValueError(f"unknown gesture {name!r}; choose from {', '.join(GESTURES)}")
+        g = GESTURES[name]
+        keys += [(t, OPEN), (t + 0.6, g), (t + 1.0, g), (t + 1.6, OPEN)]
+        t += 1.9
+    keys.append((t, OPEN))
+    n = int(round(t * fps)) if frames is None else int(frames)
+    tt = np.arange(n) / fps
+    angles = _keyframes(keys, tt)
+    rng = np.random.default_rng(seed)
+    centers = np.array([0.0, 0.0, -distance_m]) + _wander(tt, rng, np.array([0.03, 0.02, 0.04]))
+    ramp = _min_jerk(tt / 1.5)[:, None]
+    rot = _wander(tt, rng, np.radians(drift_deg)) * ramp
+    if turn_deg:
+        rot[:, 1] = np.radians(turn_deg) * np.sin(2 * np.pi * tt / 6.0) * ramp[:, 0]
+        rot[:, 0] *= 0.3
+    if wrist_deg is not None:
+        idx = [ANGLE_INDEX["wrist_flex"], ANGLE_INDEX["wrist_dev"]]
+        angles[:, idx] = np.radians(wrist_deg) * np.stack([np.sin(2 * np.pi * tt / 3.7),
+                                                           np.sin(2 * np.pi * tt / 2.9)], 1)
     return [Pose(c, r, a) for c, r, a in zip(centers, rot, angles)]
 
 
