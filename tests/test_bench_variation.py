@@ -133,3 +133,14 @@ def test_motion_cells_hold_what_the_benchmarks_lack():
     assert set(GESTURES) >= {"point", "v", "pinch", "fist", "thumb-up"}
     with pytest.raises(ValueError, match="unknown gesture 'wave'"):
         gesture_poses(["wave"])
+
+
+def test_bench_motions_tracks_a_few_frames_of_each_cell_end_to_end(capsys):
+    from tracker.bench_motions import CELLS as MOTION_CELLS, bench_motions, print_motions
+
+    res = bench_motions(frames=2)
+    assert [r["label"] for r in res["rows"]] == [c.name for c in MOTION_CELLS]
+    assert all(r["frames"] == 2 and r["kind"] == "motion" for r in res["rows"])
+    print_motions(res)
+    out = capsys.readouterr().out
+    assert "motions benchmark: 13 cells of 2 frames" in out and "turn +-150" in out

@@ -50,6 +50,10 @@ class MotionCell:
         return self.name
 
     @property
+    def kind(self) -> str:
+        return "motion"
+
+    @property
     def shape(self) -> HandShape:
         k = np.zeros(len(FINGERS))
         if self.finger_spread:
