@@ -140,3 +140,31 @@ def test_far_upright_arm_the_palm_not_the_forearms_end(z):
     det = detect(d, K)
     assert det.found, det.reason
     assert np.linalg.norm(det.palm_center - p.palm_center) < 0.02
+
+
+def test_a_wall_a_hands_width_behind_stays_out_of_the_hand():
+    """A wall 9 cm behind the palm is within the palm band of the hand's nearest reading, and
+    its readings around the band's edge fell into specks, each joined to the hand as a 'part'
+    split off by depth steps; the palm circle then lay on the wall (gestures cell, frames 103
+    to 106 restarted and the cell's error was 7.2 deg with Kinect noise). Parts are now judged
+    whole: the wall is one part, larger than a hand, and stays out. (Where the tilted
+    forearm's far end reaches the wall, as on the first frame here, hand and wall are one
+    object without a step between them, and the wall within a hand's reach of the palm stays
+    in the object: not solved yet.)"""
+    from tracker.bench_motions import CELLS as MOTION_CELLS
+    from tracker.noise import noise_model
+
+    sensor = noise_model("kinect")      # (a ToF frame's mixed readings join hand and wall
+    K = sensor.camera                   # until the tracker's clean-up drops them)
+    poses = MOTION_CELLS[0].poses(150)[60:150:6]
+    rng = np.random.default_rng(1)
+    det = HandDetector(K)
+    with Renderer(K, background_mm=640.0) as r:
+        for p in poses:
+            d = sensor.apply(r.render(p, with_points=False).depth_mm, rng)
+            found = det.detect(d)
+            assert found.found, found.reason
+            assert np.linalg.norm(found.palm_center - p.palm_center) < 0.02
+            wall = found.object_mask & (d > 625.0)
+            if p is not poses[0]:
+                assert wall.sum() < 0.05 * found.object_mask.sum(), (wall.sum(), found.object_mask.sum())

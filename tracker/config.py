@@ -34,6 +34,10 @@ class DetectConfig:
     #: at most this many clusters of an object's nearest readings seed the palm search (a far
     #: upright arm's hand and forearm end are about as near)
     near_clusters: int = 3
+    #: a part split from the hand by depth steps is joined back (curled fingers, the palm
+    #: behind them) only when its metric area is under this (m^2, scale 1; a flat hand with
+    #: its wrist covers about 0.015): larger ones are surfaces behind the hand
+    max_part_m2: float = 0.03
     #: thick pixels (distance to the contour > this share of the palm radius) outside the palm
     #: circle mark the forearm's side
     forearm_thickness: float = 0.5

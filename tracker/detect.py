@@ -476,9 +476,21 @@ class HandDetector:
         obj = np.zeros((box[0].stop - oy, box[1].stop - ox), bool)
         obj[cbox[0].start - oy:cbox[0].stop - oy, cbox[1].start - ox:cbox[1].stop - ox] = cobj
         db, step, vb = d[box], step_full[box], valid[box]
-        front = vb & ~step & (db < z0 + cfg.palm_band_m * 1e3) & ~obj
+        parts = vb & ~step & ~obj
+        front = parts & (db < z0 + cfg.palm_band_m * 1e3)
         if front.any():
-            _, lab = cv2.connectedComponents(front.astype(np.uint8), connectivity=8)
+            # the parts are split by depth steps alone and judged whole: one within the palm
+            # band on average, and no larger than a hand, is a curled finger or the palm
+            # behind them; a larger one is a surface behind the hand (a wall, a table, a body
+            # a hand's width away), which the band's edge would otherwise cut into specks
+            n, lab = cv2.connectedComponents(parts.astype(np.uint8), connectivity=8)
+            flat = lab.ravel()
+            area = np.bincount(flat, weights=pixel_area_m2(db, K).ravel(), minlength=n)
+            depth = np.bincount(flat, weights=db.ravel(), minlength=n) / np.maximum(np.bincount(flat, minlength=n), 1)
+            ok = (depth < z0 + cfg.palm_band_m * 1e3) & (area <= cfg.max_part_m2 * self.scale ** 2)
+            ok[0] = False
+            front &= ok[lab]
+            lab[~front] = 0
             for _ in range(3):
                 near = cv2.dilate(obj.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
                 touch = np.unique(lab[near & front])
