@@ -479,15 +479,13 @@ class HandDetector:
         parts = vb & ~step & ~obj
         front = parts & (db < z0 + cfg.palm_band_m * 1e3)
         if front.any():
-            # the parts are split by depth steps alone and judged whole: one within the palm
-            # band on average, and no larger than a hand, is a curled finger or the palm
-            # behind them; a larger one is a surface behind the hand (a wall, a table, a body
-            # a hand's width away), which the band's edge would otherwise cut into specks
+            # the parts are split by depth steps alone and judged whole: one no larger than a
+            # hand is a curled finger or the palm behind them, and its readings within the
+            # band are joined; a larger one is a surface behind the hand (a wall, a table, a
+            # body a hand's width away), which the band's edge would otherwise cut into specks
             n, lab = cv2.connectedComponents(parts.astype(np.uint8), connectivity=8)
-            flat = lab.ravel()
-            area = np.bincount(flat, weights=pixel_area_m2(db, K).ravel(), minlength=n)
-            depth = np.bincount(flat, weights=db.ravel(), minlength=n) / np.maximum(np.bincount(flat, minlength=n), 1)
-            ok = (depth < z0 + cfg.palm_band_m * 1e3) & (area <= cfg.max_part_m2 * self.scale ** 2)
+            area = np.bincount(lab.ravel(), weights=pixel_area_m2(db, K).ravel(), minlength=n)
+            ok = area <= cfg.max_part_m2 * self.scale ** 2
             ok[0] = False
             front &= ok[lab]
             lab[~front] = 0
