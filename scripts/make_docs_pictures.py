@@ -147,6 +147,45 @@ def variation_fit_picture(out: Path, frames: int = 45) -> None:
     viz.save_png(out, viz.grid(tiles, columns=4))
 
 
+def motions_fit_picture(out: Path) -> None:
+    """The model over the depth where the detector used to fail (``bench motions`` cells): the
+    far upright arm, the palm edge-on in a turn, a wall a hand's width behind."""
+    from tracker.bench_motions import CELLS
+    from tracker.evaluate import frame_errors
+    from tracker.fit import segment_hand
+    from tracker.model import HandModel
+    from tracker.noise import noise_model
+    from tracker.pipeline import Tracker
+    from tracker.render import Renderer
+    from tracker.synth import BACKGROUND_MM, FPS, ground_truth
+
+    cells = {c.name: c for c in CELLS}
+    picks = [("gestures B, left at 0.8 m, tof", 60, BACKGROUND_MM),
+             ("gestures B, 1.0 m, tof", 100, BACKGROUND_MM),
+             ("gestures, turn +-150", 72, BACKGROUND_MM),
+             ("open, turn +-120", 100, BACKGROUND_MM),
+             ("gestures", 103, 640.0)]
+    tiles = []
+    for name, frame, wall in picks:
+        cell = cells[name]
+        sensor = noise_model(cell.noise)
+        K = sensor.camera
+        model = HandModel(cell.shape)
+        rng = np.random.default_rng(1)
+        with Renderer(K, model, background_mm=wall) as scene, Tracker(K, hand=cell.hand) as tr:
+            for i, p in enumerate(cell.poses(frame + 1)):
+                r = scene.render(p, with_points=False)
+                depth = sensor.apply(r.depth_mm, rng)
+                s = tr.update(depth, t=i / FPS)
+            err = frame_errors(s.to_json(), ground_truth(frame, frame / FPS, p, model, r, K))
+            with Renderer(K, tr.model) as show:
+                labels = show.render(s.pose, with_points=False).labels
+        pic = viz.fit_picture(depth, segment_hand(depth, K).mask, labels)
+        where = name + (f", wall at {wall / 1e3:.2f} m" if wall != BACKGROUND_MM else "")
+        tiles.append(viz.fit_tile(pic, 260, f"{where}, frame {frame}: {err['local_deg']:.1f} deg"))
+    viz.save_png(out, viz.grid(tiles, columns=5))
+
+
 def held_still_picture(out: Path, frame: int = 5, showings=(0, 5, 10, 20, 29)) -> None:
     """A real SR305 frame held still (shown 30 times at 30 fps, as tracker.bench_real.held_still
     does): the fitted model over the depth at some of the showings; a row each for the tracker
@@ -237,5 +276,7 @@ if __name__ == "__main__":
     variation_fit_picture(docs / "fit_variations.png")
     held_still_picture(docs / "fit_held_still.png")
     start_scale_picture(docs / "start_scales.png")
+    motions_fit_picture(docs / "fit_motions.png")
     print("wrote docs/hand_model.png, docs/synthetic_sequences.png, docs/sr305_detection.png, "
-          + ", ".join(str(p.relative_to(ROOT)) for p in fits) + ", docs/fit_variations.png, docs/fit_held_still.png, docs/start_scales.png")
+          + ", ".join(str(p.relative_to(ROOT)) for p in fits) + ", docs/fit_variations.png, docs/fit_held_still.png, docs/start_scales.png, "
+          "docs/fit_motions.png")
