@@ -120,37 +120,19 @@ def variation_fit_picture(out: Path, frames: int = 45) -> None:
     bench variation: smaller and larger, finger lengths, left, a bent wrist, a tilted palm,
     the ToF and SR305 noise models), the last of ``frames`` frames tracked from frame 0."""
     from tracker import bench_variation as bv
-    from tracker.fit import segment_hand
-    from tracker.model import HandModel
-    from tracker.noise import noise_model
-    from tracker.pipeline import Tracker
-    from tracker.render import Renderer
-    from tracker.synth import BACKGROUND_MM, FPS
 
     tiles = []
     for cell in bv.QUICK:
         if cell.kind == "nominal":
             continue
-        sensor = noise_model(cell.noise)
-        K = sensor.camera
-        poses = cell.poses(frames)
-        rng = np.random.default_rng(1)
-        with Renderer(K, HandModel(cell.shape), background_mm=BACKGROUND_MM) as scene, \
-                Tracker(K, hand=cell.hand) as tr:
-            for i, p in enumerate(poses):
-                depth = sensor.apply(scene.render(p, with_points=False).depth_mm, rng)
-                s = tr.update(depth, t=i / FPS)
-            with Renderer(K, tr.model) as show:
-                labels = show.render(s.pose, with_points=False).labels
-        pic = viz.fit_picture(depth, segment_hand(depth, K).mask, labels)
+        pic, s, _ = _tracked_fit(cell, frames)
         tiles.append(viz.fit_tile(pic, 260, f"{cell.sequence}, {cell.label}: scale {s.shape.scale:.2f}"))
     viz.save_png(out, viz.grid(tiles, columns=4))
 
 
-def motions_fit_picture(out: Path) -> None:
-    """The model over the depth where the detector used to fail (``bench motions`` cells): the
-    far upright arm, the palm edge-on in a turn, a wall a hand's width behind."""
-    from tracker.bench_motions import CELLS
+def _tracked_fit(cell, frames: int, background_mm: float | None = None):
+    """Track a variation or motion cell's first ``frames`` frames from frame 0 with a fresh
+    tracker; the last frame's fit picture, its state and its local pose error (deg)."""
     from tracker.evaluate import frame_errors
     from tracker.fit import segment_hand
     from tracker.model import HandModel
@@ -159,30 +141,36 @@ def motions_fit_picture(out: Path) -> None:
     from tracker.render import Renderer
     from tracker.synth import BACKGROUND_MM, FPS, ground_truth
 
+    sensor = noise_model(cell.noise)
+    K = sensor.camera
+    model = HandModel(cell.shape)
+    rng = np.random.default_rng(1)
+    with Renderer(K, model, background_mm=background_mm or BACKGROUND_MM) as scene, \
+            Tracker(K, hand=cell.hand) as tr:
+        for i, p in enumerate(cell.poses(frames)):
+            r = scene.render(p, with_points=False)
+            depth = sensor.apply(r.depth_mm, rng)
+            s = tr.update(depth, t=i / FPS)
+        err = frame_errors(s.to_json(), ground_truth(i, i / FPS, p, model, r, K))
+        with Renderer(K, tr.model) as show:
+            labels = show.render(s.pose, with_points=False).labels
+    return viz.fit_picture(depth, segment_hand(depth, K).mask, labels), s, err["local_deg"]
+
+
+def motions_fit_picture(out: Path) -> None:
+    """The model over the depth where the detector used to fail (``bench motions`` cells): the
+    far upright arm, the palm edge-on in a turn, a wall a hand's width behind."""
+    from tracker.bench_motions import CELLS
+
     cells = {c.name: c for c in CELLS}
-    picks = [("gestures B, left at 0.8 m, tof", 60, BACKGROUND_MM),
-             ("gestures B, 1.0 m, tof", 100, BACKGROUND_MM),
-             ("gestures, turn +-150", 72, BACKGROUND_MM),
-             ("open, turn +-120", 100, BACKGROUND_MM),
+    picks = [("gestures B, left at 0.8 m, tof", 60, None), ("gestures B, 1.0 m, tof", 100, None),
+             ("gestures, turn +-150", 72, None), ("open, turn +-120", 100, None),
              ("gestures", 103, 640.0)]
     tiles = []
     for name, frame, wall in picks:
-        cell = cells[name]
-        sensor = noise_model(cell.noise)
-        K = sensor.camera
-        model = HandModel(cell.shape)
-        rng = np.random.default_rng(1)
-        with Renderer(K, model, background_mm=wall) as scene, Tracker(K, hand=cell.hand) as tr:
-            for i, p in enumerate(cell.poses(frame + 1)):
-                r = scene.render(p, with_points=False)
-                depth = sensor.apply(r.depth_mm, rng)
-                s = tr.update(depth, t=i / FPS)
-            err = frame_errors(s.to_json(), ground_truth(frame, frame / FPS, p, model, r, K))
-            with Renderer(K, tr.model) as show:
-                labels = show.render(s.pose, with_points=False).labels
-        pic = viz.fit_picture(depth, segment_hand(depth, K).mask, labels)
-        where = name + (f", wall at {wall / 1e3:.2f} m" if wall != BACKGROUND_MM else "")
-        tiles.append(viz.fit_tile(pic, 260, f"{where}, frame {frame}: {err['local_deg']:.1f} deg"))
+        pic, _, err = _tracked_fit(cells[name], frame + 1, wall)
+        where = name + (f", wall at {wall / 1e3:.2f} m" if wall else "")
+        tiles.append(viz.fit_tile(pic, 260, f"{where}, frame {frame}: {err:.1f} deg"))
     viz.save_png(out, viz.grid(tiles, columns=5))
 
 

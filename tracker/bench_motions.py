@@ -12,7 +12,6 @@ each cell from frame 0 (:func:`tracker.bench_variation.run_cell`).
 
 from __future__ import annotations
 
-import logging
 import time
 from dataclasses import dataclass
 
@@ -94,17 +93,11 @@ CELLS = (
 def bench_motions(frames: int | None = None, progress=None) -> dict:
     """Track every cell of :data:`CELLS` (``frames`` each, default :data:`FRAMES`)."""
     from .bench import _machine
-    from .bench_variation import run_cell
+    from .bench_variation import run_cells
 
     frames = frames or FRAMES
     t0 = time.perf_counter()
-    quiet = logging.getLogger("trimesh")           # its sampler warns on every new hand shape
-    level = quiet.level
-    quiet.setLevel(logging.ERROR)
-    try:
-        rows = [run_cell(c, frames, progress).row for c in CELLS]
-    finally:
-        quiet.setLevel(level)
+    rows = [r.row for r in run_cells(CELLS, frames, progress)]
     return {"benchmark": "motions", "frames": frames, "rows": rows,
             "minutes": (time.perf_counter() - t0) / 60.0, "machine": _machine()}
 

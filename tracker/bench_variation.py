@@ -184,6 +184,18 @@ def run_cell(cell: Cell, frames: int | None = None, progress=None) -> CellRun:
     return CellRun(row, local, scale)
 
 
+def run_cells(cells, frames: int | None = None, progress=None) -> list[CellRun]:
+    """:func:`run_cell` for each cell, with trimesh's warnings held back (its sampler warns on
+    every new hand shape)."""
+    quiet = logging.getLogger("trimesh")
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)
+    try:
+        return [run_cell(c, frames, progress) for c in cells]
+    finally:
+        quiet.setLevel(level)
+
+
 def bench_variation(frames: int | None = None, quick: bool = False, sequences=None,
                     plots: str | None = None, progress=None) -> dict:
     """Track every cell (``quick``: :data:`QUICK`, 45 frames) and compare with the nominal."""
@@ -198,13 +210,7 @@ def bench_variation(frames: int | None = None, quick: bool = False, sequences=No
     if not cells:
         raise ValueError("no cell of the variation benchmark uses the sequences asked for")
     t0 = time.perf_counter()
-    quiet = logging.getLogger("trimesh")           # its sampler warns on every new hand shape
-    level = quiet.level
-    quiet.setLevel(logging.ERROR)
-    try:
-        runs = [run_cell(c, frames, progress) for c in cells]
-    finally:
-        quiet.setLevel(level)
+    runs = run_cells(cells, frames, progress)
     nominal = {r.row["sequence"]: r.row for r in runs if r.row["kind"] == "nominal"}
     for r in runs:
         nom = nominal.get(r.row["sequence"])

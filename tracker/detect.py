@@ -279,7 +279,8 @@ class HandDetector:
         # other peaks nearly as wide; the palm is the one with most fingers around it (the
         # forearm can be as wide as a fist), the tracked one preferred
         peaks = {np.unravel_index(int(np.argmax(dt)), dt.shape): 0.0}
-        if prediction is not None and self._last_radius > 0:
+        tracking = prediction is not None and self._last_radius > 0
+        if tracking:
             r = cfg.local_radius * self._last_radius
             u0, v0 = prediction
             vs = slice(max(0, int(v0 - r)), max(0, int(v0 + r) + 1))
@@ -322,7 +323,7 @@ class HandDetector:
         z = _percentile(d[sub][disk], cfg.palm_depth_percentile) if disk.any() else float(d[pv, pu])
         r_m = r_px * z * 1e-3 / K.fx
         lo, hi = (x * self.scale for x in cfg.palm_radius_m)
-        if prediction is not None and self._last_radius > 0:
+        if tracking:
             lo = cfg.tracked_palm_radius_min_m * self.scale    # a tracked palm turned edge-on
         out.update(z=z, r_m=r_m)
         if not lo <= r_m <= hi:
