@@ -105,6 +105,29 @@ def test_skin_labels_and_size():
     assert np.isclose(mid[:, 1].max(), kin.fingertips[2][1], atol=5e-4)
 
 
+def test_each_piece_is_trimeshs_closed_outward_hull(monkeypatch):
+    """The model's own hull is the mesh trimesh's convex hull and its repairs give (same
+    vertices, faces, winding), closed and wound outward, for any size, side and finger length."""
+    import trimesh
+
+    import tracker.model as model_module
+
+    def trimesh_hull(points):
+        m = trimesh.convex.convex_hull(points)
+        m.fix_normals()
+        return m
+
+    for shape in (HandShape(scale=0.8, hand="left"), HandShape(scale=1.2, finger_scale={"thumb": 0.93})):
+        ours = HandModel(shape)
+        monkeypatch.setattr(model_module, "_hull", trimesh_hull)
+        theirs = HandModel(shape)
+        monkeypatch.undo()
+        for a, b in zip(ours.pieces, theirs.pieces):
+            assert np.array_equal(a.mesh.vertices, b.mesh.vertices), a.name
+            assert np.array_equal(a.mesh.faces, b.mesh.faces), a.name
+            assert a.mesh.is_watertight and a.mesh.volume > 0, a.name
+
+
 def test_fingers_taper_toward_tips():
     t = load_table().raw["fingers"]
     for f in FINGERS:

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from scipy.spatial import ConvexHull, QhullError
 
 from .kernels import chain_transforms
 
@@ -309,9 +310,25 @@ def _ellipsoid_points(center, radii, subdivisions: int = 2) -> np.ndarray:
 
 
 def _hull(points: np.ndarray) -> trimesh.Trimesh:
-    m = trimesh.convex.convex_hull(points)
-    m.fix_normals()
-    return m
+    """The convex hull of ``points``, wound outward: the mesh ``trimesh.convex.convex_hull``
+    gives (same qhull options, vertices in the same order), each face turned by qhull's own
+    outward plane instead of trimesh's repairs, which cost 3 times the hull itself (a hand's
+    17 pieces are rebuilt at each step of its shape's estimate, while it is tracked)."""
+    points = np.asarray(points, float)
+    try:
+        hull = ConvexHull(points, qhull_options="QbB Pp Qt")
+    except QhullError:                    # a degenerate set: trimesh's own way, joggled
+        return trimesh.convex.convex_hull(points)
+    used = np.sort(hull.vertices)
+    index = np.zeros(len(points), np.int64)
+    index[used] = np.arange(len(used))
+    faces, verts = index[hull.simplices], points[used]
+    cross = np.cross(verts[faces[:, 1]] - verts[faces[:, 0]], verts[faces[:, 2]] - verts[faces[:, 0]])
+    keep = np.linalg.norm(cross, axis=1) > 0                  # qhull's zero-area faces
+    faces, cross, planes = faces[keep], cross[keep], hull.equations[keep]
+    inward = (cross * planes[:, :3]).sum(1) < 0
+    faces[inward] = faces[inward][:, ::-1]
+    return trimesh.Trimesh(verts, faces, process=False)
 
 
 def tapered_capsule(length: float, r0: float, r1: float, subdivisions: int = 2) -> trimesh.Trimesh:
