@@ -152,3 +152,41 @@ def test_group_and_grid_distances_are_the_numpy_ones(posed):
     assert np.isinf(got[:, -20:]).all() and np.array_equal(np.isinf(got), np.isinf(want))
     fin = np.isfinite(want)
     assert fin.sum() > 100 and np.abs(got[fin] - want[fin]).max() < 1e-12
+
+
+_LOADED_AT_START = r"""
+import numpy as np
+import tracker.kernels as kn
+from tracker.camera import Intrinsics
+from tracker.model import HandModel, HandShape
+from tracker.pipeline import Tracker
+from tracker.render import Renderer
+from tracker.synth import BACKGROUND_MM, sequence_poses
+
+K = Intrinsics.kinect_qvga()
+poses = sequence_poses("grasp")[:4]
+with Renderer(K, HandModel(HandShape(hand="{hand}", scale=0.9)), background_mm=BACKGROUND_MM) as r:
+    depths = [r.render(p, with_points=False).depth_mm for p in poses]
+loaded = lambda: {{n: len(f.signatures) for n, f in vars(kn).items() if hasattr(f, "signatures")}}
+with Tracker(K, hand="{hand}") as tr:
+    made = loaded()
+    states = [tr.update(d, i / 30) for i, d in enumerate(depths)]
+assert all(s.hand_found for s in states)
+print(made == loaded(), sum(made.values()), made, loaded())
+"""
+
+
+@pytest.mark.parametrize("hand", ["right", "left"])
+def test_a_tracker_loads_every_kernel_when_made_not_on_its_frames(hand):
+    """Made in a fresh process, the tracker has run each compiled loop with every array type
+    its frames (a start, tracked frames, the shape's estimate) call it with."""
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    res = subprocess.run([sys.executable, "-c", _LOADED_AT_START.format(hand=hand)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    same, n, *_ = res.stdout.split(" ", 2)
+    assert same == "True" and int(n) >= 8, res.stdout

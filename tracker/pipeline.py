@@ -30,6 +30,7 @@ from .parse import HandParser
 from .pose import PoseEstimator
 from .refine import FrameData, PoseRefiner, image_offsets
 from .shape import ShapeEstimator
+from .warmup import load_kernels
 
 STAGES = ("detect", "parse", "fingertips", "pose", "refine", "fit", "shape")
 
@@ -133,6 +134,7 @@ class Tracker:
         self._bad = 0                 # consecutive frames whose fit is not ok
         self._reference = None        # the parsing's reference render of the last _track
         self._last_t = -np.inf
+        load_kernels(self)            # (numba's cache, loaded now rather than on the first frame)
 
     @property
     def hand(self) -> str:
