@@ -16,11 +16,13 @@ from tracker.synth import BACKGROUND_MM, KinectNoise, sequence_poses
 K = Intrinsics.kinect_qvga()
 
 
-@pytest.mark.parametrize("hand,scale", [("right", 1.0), ("left", 0.87)])
-def test_skin_distance_matches_a_dense_sample(hand, scale):
+@pytest.mark.parametrize("hand,scale,width", [("right", 1.0, 1.0), ("left", 0.87, 1.0), ("right", 1.05, 1.15),
+                                              ("left", 0.9, 0.88)])
+def test_skin_distance_matches_a_dense_sample(hand, scale, width):
     # the capsule and distance-grid distances agree with brute force on 300 000 samples of the
-    # posed mesh, for points up to a few cm outside it, wrist bent, hand scaled
-    m = HandModel(HandShape(hand=hand, scale=scale))
+    # posed mesh, for points up to a few cm outside it, wrist bent, hand scaled, the palm wider
+    # or narrower (its scale-1 grid then scaled across)
+    m = HandModel(HandShape(hand=hand, scale=scale, palm_width=width))
     sd = SkinDistance(m)
     rng = np.random.default_rng(0)
     angles = np.radians(rng.uniform(-10, 40, len(ANGLE_INDEX)))

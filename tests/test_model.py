@@ -90,6 +90,33 @@ def test_scale_and_finger_lengths():
     assert np.linalg.norm(long_index[i_tip] - base[i_tip]) > 0.02
 
 
+def test_finger_thickness_and_palm_width():
+    """The build beyond the size: thickness scales every finger's radii (their skin's distance
+    from the bone axis), not their lengths; palm width widens the palm across the hand and moves
+    the fingers' bases with it, not along it; both round-trip through the track output's keys,
+    and shapes saved before them read as 1."""
+    p = Pose(palm_center=[0, 0, -0.5])
+    base, thin = HandModel(), HandModel(HandShape(finger_thickness=0.8))
+    assert np.allclose(thin.forward(p).joints, base.forward(p).joints)
+    assert all(np.allclose(thin.radii[f], 0.8 * base.radii[f]) for f in FINGERS)
+    lab = base.skin.label
+    width = lambda m, part: np.ptp(m.posed_vertices(p)[lab == LABELS[part], 0])   # noqa: E731
+    assert width(thin, "middle") / width(base, "middle") == pytest.approx(0.8, abs=0.02)
+    wide = HandModel(HandShape(palm_width=1.1))
+    assert width(wide, "palm") / width(base, "palm") == pytest.approx(1.1, abs=0.01)
+    jw, jb = wide.forward(p).joints - p.palm_center, base.forward(p).joints - p.palm_center
+    bases = jb[1::4, 0]                                     # each finger's first joint, across
+    assert np.allclose(jw[:, 1:], jb[:, 1:]) and np.allclose(jw[1:, 0] - jb[1:, 0], np.repeat(0.1 * bases, 4))
+    shape = HandShape(scale=0.9, finger_scale=(("ring", 1.05),), hand="left", finger_thickness=0.9,
+                      palm_width=1.07)
+    assert HandShape.from_json(shape.to_json(), hand="left") == shape
+    assert HandShape.from_json({"scale": 0.9}).finger_thickness == 1.0
+    with pytest.raises(ValueError, match="palm_width"):
+        HandShape.from_json({"scale": 1.0, "palm_width": 0})
+    with pytest.raises(ValueError, match="finger_thickness"):
+        HandShape(finger_thickness=-1.0)
+
+
 def test_skin_labels_and_size():
     m = HandModel()
     mesh = m.mesh(Pose(palm_center=[0, 0, -0.5]))

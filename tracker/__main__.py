@@ -169,7 +169,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                                "frames": summary.frames}, indent=2) + "\n")
     k = ", ".join(f"{f} {v:.3f}" for f, v in shape["finger_scale"].items())
     print(f"calibrated on {args.rec} ({summary.tracked} of {summary.frames} frames with a hand): "
-          f"scale {shape['scale']:.3f}; fingers {k}\n  wrote {out}; use it with "
+          f"scale {shape['scale']:.3f}; fingers {k}; finger thickness "
+          f"{shape.get('finger_thickness', 1.0):.3f}, palm width {shape.get('palm_width', 1.0):.3f}\n"
+          f"  wrote {out}; use it with "
           f"python -m tracker track REC --shape {out}")
     return 0
 

@@ -248,6 +248,10 @@ class SkinDistance:
         self.rigid = [pc for pc in model.pieces if pc.bone in (0, FOREARM_BONE)]
         self.grids = _grids(model.shape.hand, spacing_m, step_m)
         self.scale = model.shape.scale
+        # each rigid piece's grid is a scale-1 hand's, scaled along its frame's axes: the palm
+        # also across by its width (HandShape.palm_width)
+        s, w = model.shape.scale, model.shape.palm_width
+        self.axis_scale = np.array([[s * w, s, s] if pc.bone == 0 else [s, s, s] for pc in self.rigid])
         r = np.array([model.radii[f] for f in FINGERS])              # (5, 4)
         L = np.array([model.lengths[f] for f in FINGERS])            # (5, 3)
         self.r0 = r[:, :3].ravel()                                   # (15,)
@@ -281,16 +285,22 @@ class SkinDistance:
         d = np.empty((len(self.rigid), len(points)))
         n = np.empty((len(self.rigid), len(points), 3))
         for r, (pc, grid) in enumerate(zip(self.rigid, self.grids)):
-            B = kin.bones[pc.bone]
-            d[r], nl = grid.lookup((points - B[:3, 3]) @ B[:3, :3] / self.scale)
-            n[r] = nl @ B[:3, :3].T
-        return d * self.scale, n
+            B, D = kin.bones[pc.bone], self.axis_scale[r]
+            if D[0] == D[1] == D[2]:              # a uniform scale: distances scale with it
+                dl, nl = grid.lookup((points - B[:3, 3]) @ B[:3, :3] / D[0])
+                d[r], n[r] = dl * D[0], nl @ B[:3, :3].T
+                continue
+            dl, nl = grid.lookup((points - B[:3, 3]) @ B[:3, :3] / D)
+            m = nl / D                            # (tracker.kernels: the scaled piece's normal)
+            length = np.maximum(np.linalg.norm(m, axis=1), 1e-12)
+            d[r], n[r] = dl / length, (m / length[:, None]) @ B[:3, :3].T
+        return d, n
 
     def rigid_only_distance(self, points: np.ndarray, kin: Kinematics) -> np.ndarray:
         """:meth:`rigid_distance`'s distances (R, N) alone (tracker.kernels)."""
         B = kin.bones[self.rigid_bones]
         return grid_distances(np.ascontiguousarray(points, float), B[:, :3, :3], B[:, :3, 3],
-                              float(self.scale), *self._grid_pack)
+                              self.axis_scale, *self._grid_pack)
 
     def nearest(self, points: np.ndarray, kin: Kinematics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Each point's signed distance (N,) to the nearest piece of skin (a phalanx capsule
@@ -300,7 +310,7 @@ class SkinDistance:
         a, ab = self.segments(kin)
         B = kin.bones[self.rigid_bones]
         return nearest_skin(np.ascontiguousarray(points, float), a, ab, self.seg_len ** 2, self.r0,
-                            self.r1 - self.r0, B[:, :3, :3], B[:, :3, 3], float(self.scale),
+                            self.r1 - self.r0, B[:, :3, :3], B[:, :3, 3], self.axis_scale,
                             *self._grid_pack, self.rigid_bones)
 
     def distance(self, points: np.ndarray, pose: Pose, kin: Kinematics | None = None) -> np.ndarray:
@@ -310,10 +320,10 @@ class SkinDistance:
         d = np.minimum(d, np.abs(self.rigid_distance(points, kin)[0]).min(0))
         # beyond every grid and far from the fingers: the nearest palm or forearm sample
         far = d > self.grid_margin_m
-        for pc, grid in zip(self.rigid, self.grids) if far.any() else ():
+        for pc, grid, D in zip(self.rigid, self.grids, self.axis_scale) if far.any() else ():
             B = kin.bones[pc.bone]
-            local = (points[far] - B[:3, 3]) @ B[:3, :3] / self.scale
-            d[far] = np.minimum(d[far], grid.tree.query(local)[0] * self.scale)
+            local = (points[far] - B[:3, 3]) @ B[:3, :3] / (D[0] if D[0] == D[1] == D[2] else D)
+            d[far] = np.minimum(d[far], grid.tree.query(local)[0] * D.min())
         return d
 
 

@@ -51,13 +51,21 @@ def _capsule(px, py, pz, a, ab, l2, r0, dr, s):
 @njit(cache=True, nogil=True, inline="always")
 def _rigid(px, py, pz, rot, trans, scale, origin, step, shape, table, offset, r):
     """Signed distance (m) of a point to rigid piece ``r`` (as in :func:`nearest_skin`) and
-    the outward direction there, in the piece's bone frame."""
+    the outward direction there, in the piece's bone frame. The piece is its grid's scaled by
+    ``scale[r]`` (3,) along the frame's axes: with D that scaling, the distance is the grid's d
+    over |D^-1 n| and the normal D^-1 n, normalized (exact for a plane; for a uniform scale s,
+    s d and n)."""
     qx, qy, qz = px - trans[r, 0], py - trans[r, 1], pz - trans[r, 2]
-    lx = (qx * rot[r, 0, 0] + qy * rot[r, 1, 0] + qz * rot[r, 2, 0]) / scale
-    ly = (qx * rot[r, 0, 1] + qy * rot[r, 1, 1] + qz * rot[r, 2, 1]) / scale
-    lz = (qx * rot[r, 0, 2] + qy * rot[r, 1, 2] + qz * rot[r, 2, 2]) / scale
+    sx, sy, sz = scale[r, 0], scale[r, 1], scale[r, 2]
+    lx = (qx * rot[r, 0, 0] + qy * rot[r, 1, 0] + qz * rot[r, 2, 0]) / sx
+    ly = (qx * rot[r, 0, 1] + qy * rot[r, 1, 1] + qz * rot[r, 2, 1]) / sy
+    lz = (qx * rot[r, 0, 2] + qy * rot[r, 1, 2] + qz * rot[r, 2, 2]) / sz
     d, gx, gy, gz = _grid_lookup(lx, ly, lz, origin[r], step[r], shape[r], table, offset[r])
-    return d * scale, gx, gy, gz
+    if sx == sy and sy == sz:
+        return d * sx, gx, gy, gz
+    mx, my, mz = gx / sx, gy / sy, gz / sz
+    m = max(np.sqrt(mx * mx + my * my + mz * mz), 1e-12)
+    return d / m, mx / m, my / m, mz / m
 
 
 @njit(cache=True, nogil=True)
@@ -69,8 +77,8 @@ def nearest_skin(points, a, ab, l2, r0, dr, rot, trans, scale, origin, step, sha
     The pieces are the 15 tapered phalanx capsules (start ``a``, axis ``ab``, |ab|^2 = ``l2``,
     radius ``r0 + t dr``; bone 1 + s) and the rigid pieces r (bone ``rigid_bones[r]``), each a
     signed-distance grid (origin, step, shape, rows ``offset[r]`` on of ``table``, a scale-1
-    hand's) in its bone's frame (rotation ``rot[r]``, origin ``trans[r]``), looked up at
-    x / ``scale``. Nearest means the smallest |distance|; a rigid piece wins only when nearer
+    hand's) in its bone's frame (rotation ``rot[r]``, origin ``trans[r]``), scaled along that
+    frame's axes by ``scale[r]`` (R, 3): the hand's scale, and the palm's width across it. Nearest means the smallest |distance|; a rigid piece wins only when nearer
     than every capsule.
     """
     n_pts, n_caps, n_rigid = points.shape[0], a.shape[0], rot.shape[0]

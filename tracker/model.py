@@ -230,25 +230,33 @@ def limit_violations(pose: Pose, table: HandTable | None = None, tol_deg: float 
 
 @dataclass(frozen=True)
 class HandShape:
-    """Size and side of a hand: overall ``scale``, per-finger length factors, ``"right"|"left"``."""
+    """Size, build and side of a hand: overall ``scale``, per-finger length factors,
+    ``"right"|"left"``, and the build beyond the size: every finger's radii times
+    ``finger_thickness``, the palm ``palm_width`` times as wide (across the hand; the fingers'
+    bases move with it). Both are relative to the scaled model's (1: its proportions)."""
 
     scale: float = 1.0
     finger_scale: tuple[tuple[str, float], ...] = ()
     hand: str = "right"
+    finger_thickness: float = 1.0
+    palm_width: float = 1.0
 
     def __post_init__(self):
         if self.hand not in ("right", "left"):
             raise ValueError(f"hand must be 'right' or 'left', got {self.hand!r}")
-        if not self.scale > 0:
-            raise ValueError(f"scale must be positive, got {self.scale}")
+        for name in ("scale", "finger_thickness", "palm_width"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
 
     def length_factor(self, finger: str) -> float:
         return self.scale * dict(self.finger_scale).get(finger, 1.0)
 
     def to_json(self) -> dict:
-        """The docs/conventions.md hand-shape keys: ``{"scale": s, "finger_scale": {finger: k}}``."""
+        """The docs/conventions.md hand-shape keys: ``{"scale": s, "finger_scale": {finger: k},
+        "finger_thickness": t, "palm_width": w}``."""
         k = dict(self.finger_scale)
-        return {"scale": float(self.scale), "finger_scale": {f: float(k.get(f, 1.0)) for f in FINGERS}}
+        return {"scale": float(self.scale), "finger_scale": {f: float(k.get(f, 1.0)) for f in FINGERS},
+                "finger_thickness": float(self.finger_thickness), "palm_width": float(self.palm_width)}
 
     @classmethod
     def from_json(cls, obj: dict | None, hand: str = "right") -> "HandShape":
@@ -268,8 +276,15 @@ class HandShape:
                 raise ValueError(f"hand_shape: unknown finger {f!r} (known: {', '.join(FINGERS)})")
             if isinstance(k, bool) or not isinstance(k, (int, float)) or not k > 0:
                 raise ValueError(f"hand_shape: finger_scale of {f} must be a positive number, got {k!r}")
+        build = {}
+        for key in ("finger_thickness", "palm_width"):       # (absent in shapes saved before them)
+            v = obj.get(key, 1.0)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+                raise ValueError(f"hand_shape: {key} must be a positive number, got {v!r}")
+            build[key] = float(v)
         return cls(scale=float(scale), hand=hand,
-                   finger_scale=tuple((f, float(fs[f])) for f in FINGERS if f in fs and fs[f] != 1.0))
+                   finger_scale=tuple((f, float(fs[f])) for f in FINGERS if f in fs and fs[f] != 1.0),
+                   **build)
 
 
 @dataclass
@@ -351,6 +366,7 @@ class HandModel:
         self.table = table or load_table()
         raw = self.table.raw
         s = shape.scale
+        across = self._across = np.array([shape.palm_width, 1.0, 1.0])     # x: across the hand
         self.wrist = np.asarray(raw["wrist"], float) * s
         self.base = {}      # finger -> (base position, base rotation) in the hand frame
         self.lengths = {}   # finger -> 3 segment lengths
@@ -358,9 +374,9 @@ class HandModel:
         for f in FINGERS:
             g = raw["fingers"][f]
             curl = g.get("curl", [0.0, 0.0, 1.0])
-            self.base[f] = (np.asarray(g["base"], float) * s, _frame(g["direction"], curl))
+            self.base[f] = (np.asarray(g["base"], float) * s * across, _frame(g["direction"], curl))
             self.lengths[f] = np.asarray(g["lengths"], float) * shape.length_factor(f)
-            self.radii[f] = np.asarray(g["radii"], float) * s
+            self.radii[f] = np.asarray(g["radii"], float) * s * shape.finger_thickness
         self.slots = {f: finger_angle_slots(f) for f in FINGERS}
         self._wrist_idx = [ANGLE_INDEX[n] for n in WRIST_ANGLES]
         # the chains as arrays (FINGERS order) for local_transforms
@@ -442,7 +458,8 @@ class HandModel:
     def _build_pieces(self) -> list[Piece]:
         raw = self.table.raw
         s = self.shape.scale
-        pts = [_ellipsoid_points(np.asarray(c) * s, np.asarray(r) * s) for c, r in raw["palm"]["blobs"]]
+        w = self._across
+        pts = [_ellipsoid_points(np.asarray(c) * s * w, np.asarray(r) * s * w) for c, r in raw["palm"]["blobs"]]
         pieces = [Piece("palm", LABELS["palm"], 0, _hull(np.vstack(pts)))]
         fa = raw["forearm"]
         a0, a1 = np.asarray(fa["start"]) * s, np.asarray(fa["end"]) * s
