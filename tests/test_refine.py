@@ -57,6 +57,43 @@ def test_twists_are_the_derivatives_of_the_skin(hand):
 
 
 @pytest.mark.parametrize("hand", ["right", "left"])
+def test_shape_rows_are_the_derivatives_of_the_distances_to_the_skin(hand):
+    """Each shape unknown's row (scale, the five finger factors, thickness, palm width)
+    against finite differences of points' distances to the skin of the model rebuilt with that
+    unknown changed by 1e-4 (relative), points 2 mm about the skin, those whose nearest piece
+    stays the same: median error under 15 % of the rows' median size (measured 0 to 9 %, the
+    thumb's length the most; the tip caps' thickening is taken as radial only, and the palm's
+    distances come from a grid)."""
+    from dataclasses import replace
+
+    from tracker.model import FINGERS
+
+    base = HandShape(hand=hand, scale=1.05, finger_scale=(("index", 1.04),), finger_thickness=0.95,
+                     palm_width=1.03)
+    ref = PoseRefiner(HandModel(base))
+    pose = _bent(sequence_poses("grasp")[60])
+    kin = ref.model.forward(pose)
+    S, Sb = ref._samples
+    x = np.einsum("nij,nj->ni", kin.bones[Sb, :3, :3], S) + kin.bones[Sb, :3, 3]
+    p = x + np.random.default_rng(0).normal(0, 0.002, x.shape)
+    r0, n0, b0 = ref.skin.nearest(p, kin)
+    J = ref._shape_rows(pose, kin, b0, p - r0[:, None] * n0, -n0)
+    eps = 1e-4
+    k = dict(base.finger_scale)
+    changed = [replace(base, scale=base.scale * (1 + eps))]
+    changed += [replace(base, finger_scale=tuple({**k, f: k.get(f, 1.0) * (1 + eps)}.items())) for f in FINGERS]
+    changed += [replace(base, finger_thickness=base.finger_thickness * (1 + eps)),
+                replace(base, palm_width=base.palm_width * (1 + eps))]
+    for j, shape in enumerate(changed):
+        other = PoseRefiner(HandModel(shape))
+        r1, _, b1 = other.skin.nearest(p, other.model.forward(pose))
+        on = (b1 == b0) & (np.abs(J[:, j]) > 1e-9)
+        assert on.sum() > 30, j
+        err = np.abs((r1 - r0) / eps - J[:, j])[on]
+        assert np.median(err) < 0.15 * np.median(np.abs(J[on, j])), (j, np.median(err))
+
+
+@pytest.mark.parametrize("hand", ["right", "left"])
 def test_image_tip_rows_are_the_derivatives_of_their_residuals(hand):
     # the tracked frames' tip term: the model tip's pixel offset from a detected tip, in
     # metres at its depth, less the dead zone; its analytic row against finite differences
@@ -170,6 +207,34 @@ def test_tracker_estimates_the_hand_scale(scale):
     assert s.to_json()["hand_shape"]["scale"] == pytest.approx(shape.scale)
 
 
+@pytest.mark.slow
+def test_tracker_estimates_thicker_fingers_when_asked():
+    """A hand as long as the model's, its fingers 20 % thicker (bench variation's build), never
+    told: with the build's estimate on (ShapeConfig), the thickness comes within 6 % of the
+    truth after 90 frames (measured 1.17 after 150) and the palm's width stays within 4 % of 1;
+    by default it is not estimated."""
+    from dataclasses import replace as replace_
+
+    from tracker.bench_variation import Cell
+    from tracker.config import ShapeConfig, TrackerConfig
+    from tracker.pipeline import Tracker
+
+    cell = Cell("single-finger", "build", finger_radii=1.2)
+    rng = np.random.default_rng(1)
+    with Renderer(K, HandModel(cell.shape, cell.table), background_mm=BACKGROUND_MM) as r:
+        depths = [KinectNoise().apply(r.render(p, with_points=False).depth_mm, rng) for p in cell.poses(90)]
+    on = TrackerConfig(shape=replace_(ShapeConfig(), estimate_thickness=True, estimate_palm_width=True))
+    with Tracker(K, config=on) as tr:
+        for i, d in enumerate(depths):
+            s = tr.update(d, t=i / 30)
+    assert abs(s.shape.finger_thickness / 1.2 - 1) < 0.06 and abs(s.shape.palm_width - 1) < 0.04, s.shape
+    assert s.to_json()["hand_shape"]["finger_thickness"] == pytest.approx(s.shape.finger_thickness)
+    with Tracker(K) as tr:
+        for i, d in enumerate(depths[:40]):
+            s = tr.update(d, t=i / 30)
+    assert s.shape.finger_thickness == 1.0 and s.shape.palm_width == 1.0
+
+
 def test_the_shape_prior_counts_once_a_window_not_once_a_frame():
     """Frames whose energy is an exact quadratic in the shape, each finger's information a
     third of its prior's (as measured on renders: H about 1e-5 a frame on the diagonal against
@@ -181,11 +246,12 @@ def test_the_shape_prior_counts_once_a_window_not_once_a_frame():
     from tracker.model import FINGERS
     from tracker.shape import ShapeEstimator
 
-    truth = np.array([1.0, 1.02, 0.923, 0.95, 1.057, 0.932])      # scale, thumb ... pinky
-    H = np.diag([2e-4, 1e-5, 1e-5, 1e-5, 1e-5, 0.0])
+    truth = np.array([1.0, 1.02, 0.923, 0.95, 1.057, 0.932, 1.0, 1.0])   # scale, thumb ... pinky, build
+    H = np.diag([2e-4, 1e-5, 1e-5, 1e-5, 1e-5, 0.0, 0.0, 0.0])
     est, shape = ShapeEstimator(ShapeConfig()), HandShape()
     for _ in range(300):
-        cur = np.array([shape.scale] + [dict(shape.finger_scale).get(f, 1.0) for f in FINGERS])
+        cur = np.array([shape.scale] + [dict(shape.finger_scale).get(f, 1.0) for f in FINGERS] +
+                       [shape.finger_thickness, shape.palm_width])
         est.add(H, H @ (cur / truth - 1.0))        # its step -H^-1 g lands on the truth
         if est.due:
             shape = est.step(shape)
@@ -195,6 +261,43 @@ def test_the_shape_prior_counts_once_a_window_not_once_a_frame():
     k = np.array([shape.scale] + [dict(shape.finger_scale)[f] for f in FINGERS])
     assert np.all(np.abs(k[:5] / truth[:5] - 1.0) < 0.02), k
     assert k[5] == pytest.approx(1.0, abs=1e-3)
+    assert shape.finger_thickness == pytest.approx(1.0, abs=1e-3) and shape.palm_width == pytest.approx(1.0, abs=1e-3)
+
+
+def test_the_build_is_estimated_only_when_asked_and_only_from_frames_that_show_it():
+    """Frames whose energy is an exact quadratic in the shape, the build (thickness 0.88, palm
+    width 1.08) well seen. With the build's estimate on, the estimate lands within 2 % of it;
+    frames summed without it (a grasp's curled fingers) leave it where it is; by default (off)
+    it stays at 1 and the size's estimate is what it was."""
+    from dataclasses import replace as replace_
+
+    from tracker.config import ShapeConfig
+    from tracker.model import FINGERS
+    from tracker.shape import ShapeEstimator
+
+    truth = np.array([0.95, 1.0, 1.0, 1.0, 1.0, 1.0, 0.88, 1.08])
+    H = np.diag([2e-4, 1e-5, 1e-5, 1e-5, 1e-5, 1e-5, 3e-5, 3e-5])
+
+    def run(config, build=True, frames=300):
+        est, shape = ShapeEstimator(config), HandShape()
+        for _ in range(frames):
+            cur = np.array([shape.scale] + [dict(shape.finger_scale).get(f, 1.0) for f in FINGERS] +
+                           [shape.finger_thickness, shape.palm_width])
+            est.add(H, H @ (cur / truth - 1.0), build=build)
+            if est.due:
+                shape = est.step(shape)
+            if est.frozen:
+                break
+        return shape
+
+    on = replace_(ShapeConfig(), estimate_thickness=True, estimate_palm_width=True)
+    shape = run(on)
+    assert shape.finger_thickness == pytest.approx(0.88, rel=0.02) and shape.palm_width == pytest.approx(1.08, rel=0.02)
+    assert shape.scale == pytest.approx(0.95, rel=0.02)
+    held = run(on, build=False)
+    assert held.finger_thickness == 1.0 and held.palm_width == 1.0 and held.scale == pytest.approx(0.95, rel=0.02)
+    default = run(ShapeConfig())
+    assert default.finger_thickness == 1.0 and default.palm_width == 1.0 and default.scale == held.scale
 
 
 def test_finger_search_tries_the_last_frames_finger():

@@ -371,6 +371,19 @@ class ShapeConfig:
     #: the energy's units: a finger seen well outweighs it, one not seen stays near 1)
     prior_scale: float = 1e-6
     prior_finger: float = 3e-5
+    #: the build (the fingers' thickness, the palm's width) may be estimated too, under this
+    #: prior toward the model's proportions, within these bounds. Off: on rendered hands it
+    #: fixes fingers 20 % thicker or 15 % thinner and palms 10 % narrower or wider than the
+    #: model's (bench variation's build cells), but on the real SR305 frames it is not
+    #: determined: the open hand's frames held still read 0.77 to 1.3 (thickness) and 0.85 to
+    #: 1.2 (width), at the bounds, and pulled the scale from 0.93-0.97 to 0.82-1.16
+    estimate_thickness: bool = False
+    estimate_palm_width: bool = False
+    prior_build: float = 3e-6
+    #: and only from frames with at least this many fingers straight (as above)
+    build_straight_fingers: int = 5
+    thickness_range: tuple = (0.75, 1.3)
+    palm_width_range: tuple = (0.85, 1.2)
     #: a frame is summed when its fit is ok and at least this many fingers are straight
     #: (mean flexion of their joints under straight_deg)
     straight_fingers: int = 3

@@ -121,7 +121,7 @@ class Tracker:
         intrinsics = self.K
         self.config = config
         self._mixed_judged = mixed_judged
-        self.model = HandModel(HandShape(scale=shape.scale, finger_scale=shape.finger_scale, hand=hand))
+        self.model = HandModel(replace(shape, hand=hand))
         self.detector = HandDetector(intrinsics, config.detect)
         self.parser = HandParser(intrinsics, self.model, config.parse)
         self.parse_mode, self.pose_mode, self.fps = parse_mode, pose_mode, fps
@@ -154,8 +154,7 @@ class Tracker:
 
     def set_shape(self, shape: HandShape) -> None:
         """Track a hand of this size and finger lengths from now on (its side is kept)."""
-        self._use_model(HandModel(HandShape(scale=shape.scale, finger_scale=shape.finger_scale,
-                                            hand=self.hand)))
+        self._use_model(HandModel(replace(shape, hand=self.hand)))
 
     def recalibrate(self) -> None:
         """Estimate the hand's shape anew from the coming frames (another user's hand)."""
@@ -451,7 +450,10 @@ class Tracker:
         # straight; from then on any frame that fits (a folded finger's segments show its length)
         if not (cfg.folded_once_near and est.came_near) and (flex < cfg.straight_deg).sum() < cfg.straight_fingers:
             return
-        est.add(*self.refiner.shape_system(state.pose, data))
+        # the build (fingers' thickness, palm's width) only from frames with every finger
+        # straight: curled fingers pressed together pass for thick ones
+        est.add(*self.refiner.shape_system(state.pose, data, build=est.estimates_build),
+                build=(flex < cfg.straight_deg).sum() >= cfg.build_straight_fingers)
         if est.due:
             self.set_shape(est.step(self.model.shape))
 

@@ -345,13 +345,23 @@ class PoseRefiner:
         return r, J, stats
 
     # ---- the hand's shape (tracker.shape)
-    def _shape_rows(self, pose: Pose, kin: Kinematics, bones, x, a) -> np.ndarray:
-        """Jacobian rows (N, 6) of a . x with respect to relative changes (d s / s, d k / k)
-        of the hand's scale and of the five finger length factors (HandShape): the hand grows
-        about the palm centre, s d x / d s = x - c; a finger grows along its chain,
-        k d x / d k = x' - base with x' the point's foot on its phalanx axis."""
-        out = np.zeros((len(x), 6))
-        out[:, 0] = np.einsum("nk,nk->n", a, x - pose.palm_center)
+    def _shape_rows(self, pose: Pose, kin: Kinematics, bones, x, a, build: bool = True) -> np.ndarray:
+        """Jacobian rows (N, 8) of a . x with respect to relative changes (d s / s, d k / k,
+        d t / t, d w / w) of the hand's scale, the five finger length factors, the fingers'
+        thickness and the palm's width (HandShape): the hand grows about the palm centre c,
+        s d x / d s = x - c; a finger grows along its chain, k d x / d k = x' - base with x' the
+        point's foot on its phalanx axis, and thickens away from that axis, t d x / d t = x - x';
+        the palm widens along the hand frame's x axis e, w d x / d w = ((x - c) . e) e, and a
+        finger moves across with its base, ((base - c) . e) e. Without ``build``, the first 6
+        columns alone."""
+        out = np.zeros((len(x), 8 if build else 6))
+        c = pose.palm_center
+        out[:, 0] = np.einsum("nk,nk->n", a, x - c)
+        if build:
+            e = kin.bones[0, :3, 0]                  # the hand frame's x (a left hand's mirrored)
+            ae = a @ e
+            palm = bones == 0
+            out[palm, 7] = ae[palm] * ((x[palm] - c) @ e)
         fing = (bones >= 1) & (bones < FOREARM_BONE)
         if fing.any():
             b = bones[fing]
@@ -360,22 +370,28 @@ class PoseRefiner:
             axis, org = B[:, :3, 1], B[:, :3, 3]
             foot = org + np.einsum("nk,nk->n", x[fing] - org, axis)[:, None] * axis
             base = kin.joints[1 + 4 * i]
-            out[np.flatnonzero(fing), 1 + i] = np.einsum("nk,nk->n", a[fing], foot - base)
+            rows = np.flatnonzero(fing)
+            out[rows, 1 + i] = np.einsum("nk,nk->n", a[fing], foot - base)
+            if build:
+                out[rows, 6] = np.einsum("nk,nk->n", a[fing], x[fing] - foot)
+                out[rows, 7] = ae[fing] * ((base - c) @ e)
         return out
 
-    def shape_system(self, pose: Pose, frame: FrameData) -> tuple[np.ndarray, np.ndarray]:
-        """The frame's normal equations (H (6, 6), g (6,)) for a relative change of the hand's
-        shape (scale and finger factors), the pose marginalized out (its prior kept): the
-        change that would best explain this frame is -H^-1 g (tracker.shape sums them)."""
+    def shape_system(self, pose: Pose, frame: FrameData, build: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """The frame's normal equations (H (8, 8), g (8,)) for a relative change of the hand's
+        shape (scale, finger factors, thickness, palm width), the pose marginalized out (its
+        prior kept): the change that would best explain this frame is -H^-1 g (tracker.shape
+        sums them). Without ``build``, H (6, 6) and g (6,) of the size alone."""
         kin = self.model.forward(pose)
         W, V = self.twists(pose, kin)
         b, x, a, r = self._stack(self._blocks(pose, kin, frame, None)[0])
         Jp = self._rows(W, V, b, x, a)
-        Js = self._shape_rows(pose, kin, b, x, a)
+        Js = self._shape_rows(pose, kin, b, x, a, build)
         App = Jp.T @ Jp + np.diag(self._prior_weights())
         X = np.linalg.solve(App, np.hstack([Jp.T @ Js, (Jp.T @ r)[:, None]]))
-        H = Js.T @ Js - (Js.T @ Jp) @ X[:, :6]
-        g = Js.T @ r - (Js.T @ Jp) @ X[:, 6]
+        n = Js.shape[1]
+        H = Js.T @ Js - (Js.T @ Jp) @ X[:, :n]
+        g = Js.T @ r - (Js.T @ Jp) @ X[:, n]
         return H, g
 
     # ---- each finger on a coarse grid (starts)

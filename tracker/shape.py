@@ -23,9 +23,12 @@ earlier windows' information as well (the MAP of every frame seen) did better on
 quadratic, but not on the depth: far from the answer the windows' linearizations see only
 part of the way, and a hand 10 % smaller than the model then settled 4 to 5 % off.
 
-Unknowns: the overall scale s and the five finger length factors k_f of
-:class:`~tracker.model.HandShape`; a finger whose tip is not in view hardly constrains its
-factor, which a prior then holds near 1.
+Unknowns: the overall scale s, the five finger length factors k_f and the build of
+:class:`~tracker.model.HandShape` (the fingers' thickness t and the palm's width w, relative to
+the scaled model's); a finger whose tip is not in view hardly constrains its factor, which a
+prior then holds near 1. Every visible finger's surface shows t, and the palm's sides show w:
+a hand as long as the model's but with fingers 15 % thinner, tracked with the model's, had 2.3
+to 2.9 deg of local error against 0.8 to 1.2 told its build (bench variation).
 """
 
 from __future__ import annotations
@@ -36,6 +39,9 @@ import numpy as np
 
 from .config import ShapeConfig
 from .model import FINGERS, HandShape
+
+#: the unknowns: scale, the five finger length factors, finger thickness, palm width
+N_SHAPE = 8
 
 
 @dataclass
@@ -56,19 +62,33 @@ class ShapeEstimator:
     steps: int = 0               # steps taken since the estimator (re)started
     window: int = 0              # frames the next step waits for (0: config.window)
     came_near: bool = False      # a step has come near the answer (the windows grew) since the start
-    H: np.ndarray = field(default_factory=lambda: np.zeros((6, 6)))
-    g: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    build_frames: int = 0        # frames summed since the last step that show the build
+    H: np.ndarray = field(default_factory=lambda: np.zeros((N_SHAPE, N_SHAPE)))
+    g: np.ndarray = field(default_factory=lambda: np.zeros(N_SHAPE))
 
     def reset(self) -> None:
         """Estimate anew (a bad fit that stays: perhaps someone else's hand)."""
         self.frozen, self.frames, self.steps, self.window, self.came_near = False, 0, 0, 0, False
-        self.H, self.g = np.zeros((6, 6)), np.zeros(6)
+        self.build_frames = 0
+        self.H, self.g = np.zeros((N_SHAPE, N_SHAPE)), np.zeros(N_SHAPE)
 
-    def add(self, H: np.ndarray, g: np.ndarray) -> None:
-        """One frame's normal equations (PoseRefiner.shape_system)."""
-        self.H += H
-        self.g += g
+    @property
+    def estimates_build(self) -> bool:
+        """The fingers' thickness or the palm's width is estimated (ShapeConfig)."""
+        return self.config.estimate_thickness or self.config.estimate_palm_width
+
+    def add(self, H: np.ndarray, g: np.ndarray, build: bool = True) -> None:
+        """One frame's normal equations (PoseRefiner.shape_system: (8, 8) and (8,), or those
+        of the size alone, (6, 6) and (6,)); with ``build`` False, what it says of the build
+        (thickness, palm width) is left out."""
+        n = len(g)
+        build = build and n == N_SHAPE
+        if not build:                       # the size's rows alone
+            H, g, n = H[:6, :6], g[:6], 6
+        self.H[:n, :n] += H
+        self.g[:n] += g
         self.frames += 1
+        self.build_frames += int(build)
 
     @property
     def due(self) -> bool:
@@ -80,9 +100,9 @@ class ShapeEstimator:
         model's proportions); starts new sums, and freezes once the step is small."""
         cfg = self.config
         k = np.array([dict(shape.finger_scale).get(f, 1.0) for f in FINGERS])
-        cur = np.concatenate([[shape.scale], k])
-        # prior: the finger factors toward 1 (their relative change), the scale free
-        P = np.diag(np.concatenate([[cfg.prior_scale], np.full(5, cfg.prior_finger)]))
+        cur = np.concatenate([[shape.scale], k, [shape.finger_thickness, shape.palm_width]])
+        # prior: the finger factors and the build toward 1 (their relative change), the scale free
+        P = np.diag(np.concatenate([[cfg.prior_scale], np.full(5, cfg.prior_finger), np.full(2, cfg.prior_build)]))
         window = self.window or cfg.window
         n = max(self.frames, 1)
         # until the estimate first comes near the answer (the scale moving), the prior counts
@@ -91,23 +111,31 @@ class ShapeEstimator:
         # length can show
         per = 1 if self.came_near else n
         H = self.H / n + P * per / n
-        g = self.g / n + P @ np.concatenate([[0.0], k - 1.0]) * per / n
-        if self.fix_scale:
-            H[0, :], H[:, 0], H[0, 0], g[0] = 0.0, 0.0, 1.0, 0.0
+        g = self.g / n + P @ np.concatenate([[0.0], cur[1:] - 1.0]) * per / n
+        # the build is kept as it is when not estimated, or when no frame of the window showed it
+        held = [0] if self.fix_scale else []
+        held += [i for i, on in ((6, cfg.estimate_thickness), (7, cfg.estimate_palm_width))
+                 if not (on and self.build_frames)]
+        free = np.setdiff1d(np.arange(N_SHAPE), held)     # the others are kept as they are
         # far from the answer the step is taken with a gain; near it (a small step), with
         # none, and over ever longer windows, so that the sensor's noise averages out
         gain = cfg.step_gain if window == cfg.window else 1.0
-        rel = -gain * np.linalg.solve(H, g)          # relative change of s and each k
+        rel = np.zeros(N_SHAPE)                           # relative change of each unknown
+        rel[free] = -gain * np.linalg.solve(H[np.ix_(free, free)], g[free])
         rel = np.clip(rel, -cfg.max_step, cfg.max_step)
         new = cur * (1.0 + rel)
         new[0] = np.clip(new[0], *cfg.scale_range)
-        new[1:] = np.clip(new[1:], *cfg.finger_range)
+        new[1:6] = np.clip(new[1:6], *cfg.finger_range)
+        new[6] = np.clip(new[6], *cfg.thickness_range)
+        new[7] = np.clip(new[7], *cfg.palm_width_range)
         self.steps += 1
-        self.frames, self.H, self.g = 0, np.zeros((6, 6)), np.zeros(6)
+        self.frames, self.build_frames = 0, 0
+        self.H, self.g = np.zeros((N_SHAPE, N_SHAPE)), np.zeros(N_SHAPE)
         change = np.max(np.abs(new / cur - 1.0))
         self.window = min(2 * window, cfg.max_window) if change < cfg.near else cfg.window
         self.came_near = self.came_near or self.window > cfg.window
         if (window >= cfg.max_window and change < cfg.settle) or self.steps >= cfg.max_steps:
             self.frozen = True
         return HandShape(scale=float(new[0]), hand=shape.hand,
-                         finger_scale=tuple((f, float(v)) for f, v in zip(FINGERS, new[1:])))
+                         finger_scale=tuple((f, float(v)) for f, v in zip(FINGERS, new[1:6])),
+                         finger_thickness=float(new[6]), palm_width=float(new[7]))
