@@ -23,6 +23,9 @@ def test_cells_cover_every_variation_affordably():
     assert {c.sequence for c in kinds["nominal"]} == set(SEQUENCES)
     assert sorted({c.scale for c in kinds["scale"]}) == [0.8, 0.9, 1.1, 1.2]
     assert {c.noise for c in kinds["noise"]} == {"tof", "sr305"}
+    builds = {(c.finger_radii, c.palm_width) for c in kinds["build"]}
+    assert builds == {(1.2, 1.0), (0.85, 1.0), (1.0, 1.12), (1.0, 0.9)}    # thick, thin, wide, narrow
+    assert all(c.table is None for c in CELLS if c.kind != "build")
     for kind in ("fingers", "left", "wrist", "tilt"):
         assert 2 <= len(kinds[kind]) <= 3, kind
     assert len(CELLS) == len(set(CELLS)) <= 40              # not the whole cross product
@@ -31,15 +34,15 @@ def test_cells_cover_every_variation_affordably():
         assert Cell(c.sequence, "nominal") in QUICK
 
 
-def _hand_pixels(cell: Cell) -> int:
+def _hand_pixels(cell: Cell, part: int | None = None) -> int:
     from tracker.model import HandModel
     from tracker.render import Renderer
     from tracker.synth import BACKGROUND_MM
 
     K = camera_of(cell.noise)
-    with Renderer(K, HandModel(cell.shape), background_mm=BACKGROUND_MM) as r:
+    with Renderer(K, HandModel(cell.shape, cell.table), background_mm=BACKGROUND_MM) as r:
         lab = r.render(cell.poses(1)[0], with_points=False).labels
-    return int(((lab >= 1) & (lab <= 6)).sum())
+    return int(((lab >= 1) & (lab <= 6)).sum()) if part is None else int((lab == part).sum())
 
 
 def test_scale_and_noise_cells_change_the_rendered_hand():
@@ -48,6 +51,27 @@ def test_scale_and_noise_cells_change_the_rendered_hand():
         assert _hand_pixels(Cell("rotation", "scale", scale=s)) / nominal == pytest.approx(s * s, rel=0.1)
     sr = _hand_pixels(Cell("rotation", "noise", noise="sr305"))
     assert sr / nominal == pytest.approx((476.007 / 285.0) ** 2, rel=0.1)   # its own camera
+
+
+def test_build_cells_render_a_hand_the_model_does_not_describe():
+    """Thicker or thinner fingers, a wider or narrower palm, at the model's lengths: the skin's
+    widths change by about the factor; the joints (and so the truth) stay the model's."""
+    from tracker.model import LABELS, HandModel
+
+    fingers = [LABELS[f] for f in FINGERS[1:]]
+    nominal = Cell("single-finger", "nominal")
+    width = {k: sum(_hand_pixels(Cell("single-finger", "build", finger_radii=k), f) for f in fingers)
+             / sum(_hand_pixels(nominal, f) for f in fingers) for k in (1.2, 0.85)}
+    assert width[1.2] == pytest.approx(1.2, abs=0.08) and width[0.85] == pytest.approx(0.85, abs=0.08)
+    for k in (1.12, 0.9):
+        palm = _hand_pixels(Cell("single-finger", "build", palm_width=k), LABELS["palm"]) / \
+            _hand_pixels(nominal, LABELS["palm"])
+        assert palm == pytest.approx(k, abs=0.06), k
+        angles = sequence_poses("rotation")[0].angles      # joints in the hand frame: the
+        wide = HandModel(table=Cell("rotation", "build", palm_width=k).table).local_transforms(angles)[1]
+        model = HandModel().local_transforms(angles)[1]     # palm's width moves them across only
+        assert np.abs(wide[:, 1:] - model[:, 1:]).max() < 1e-9 and np.abs(wide[:, 0] - model[:, 0]).max() > 1e-3
+    assert Cell("grasp", "build", finger_radii=0.85).label == "fingers thin -15%"
 
 
 def test_finger_left_wrist_and_tilt_cells_apply_their_variation():

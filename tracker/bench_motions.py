@@ -53,6 +53,11 @@ class MotionCell:
         return "motion"
 
     @property
+    def table(self):
+        """The true hand's build: the model's own (bench_variation.Cell.table)."""
+        return None
+
+    @property
     def shape(self) -> HandShape:
         k = np.zeros(len(FINGERS))
         if self.finger_spread:

@@ -3,8 +3,9 @@
 The nominal benchmark (:mod:`tracker.bench_tracker`) renders one adult right hand, a rigid
 wrist, tilts within the paper's eq. (1) and one camera. Here the six sequences' motions are
 crossed with what it leaves out (issue 12): hand scale 0.8 to 1.2, finger lengths drawn within
-+-8 %, the left hand, a bending wrist, palm tilts to +-40 deg and each camera noise model
-(:mod:`tracker.noise`). Not the full cross product: each variation is applied to two or three
++-8 %, the left hand, a bending wrist, palm tilts to +-40 deg, each camera noise model
+(:mod:`tracker.noise`), and hands of another build than the model's (fingers 20 % thicker or
+15 % thinner, the palm 12 % wider or 10 % narrower: shapes its estimate does not fit). Not the full cross product: each variation is applied to two or three
 sequences (:data:`CELLS`), and every sequence has a nominal cell (Kinect noise, the model's
 right hand) to compare with, over the same frames. A fresh default
 :class:`~tracker.pipeline.Tracker` (shape estimation on, never told the true shape) tracks each
@@ -21,7 +22,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -41,17 +42,37 @@ class Cell:
     """One variation applied to one sequence's motion."""
 
     sequence: str
-    kind: str                      # nominal, scale, fingers, left, wrist, tilt, noise
+    kind: str                      # nominal, scale, fingers, left, wrist, tilt, noise, build
     scale: float = 1.0
     hand: str = "right"
     noise: str = "kinect"
     seed: int = 0                  # of the finger factors
+    finger_radii: float = 1.0      # the build (synth.built_table)
+    palm_width: float = 1.0
 
     @property
     def label(self) -> str:
         return {"nominal": "nominal", "scale": f"scale {self.scale:g}", "fingers": f"fingers +-8% #{self.seed}",
                 "left": "left hand", "wrist": "wrist bends", "tilt": f"tilt +-{TILT_DEG:g}",
-                "noise": f"noise {self.noise}"}[self.kind]
+                "noise": f"noise {self.noise}", "build": self._build_label}[self.kind]
+
+    @property
+    def _build_label(self) -> str:
+        out = []
+        if self.finger_radii != 1.0:
+            out.append(f"fingers {'thick' if self.finger_radii > 1 else 'thin'} {self.finger_radii - 1:+.0%}")
+        if self.palm_width != 1.0:
+            out.append(f"palm {'wide' if self.palm_width > 1 else 'narrow'} {self.palm_width - 1:+.0%}")
+        return ", ".join(out) or "build"
+
+    @property
+    def table(self):
+        """The assets table of the cell's true hand (None: the model's own)."""
+        if self.finger_radii == 1.0 and self.palm_width == 1.0:
+            return None
+        from .synth import built_table
+
+        return built_table(self.finger_radii, self.palm_width)
 
     @property
     def shape(self) -> HandShape:
@@ -97,6 +118,11 @@ def _cells() -> tuple[Cell, ...]:
     c += [Cell(s, "tilt") for s in ("abduction", "two-finger", "grasp-rotation")]
     for noise in ("tof", "sr305"):
         c += [Cell(s, "noise", noise=noise) for s in ("single-finger", "grasp", "rotation")]
+    for build, seqs in (({"finger_radii": 1.2}, ("single-finger", "grasp")),
+                        ({"finger_radii": 0.85}, ("two-finger", "grasp")),
+                        ({"palm_width": 1.12}, ("abduction", "grasp-rotation")),
+                        ({"palm_width": 0.9}, ("single-finger", "rotation"))):
+        c += [Cell(s, "build", **build) for s in seqs]
     return tuple(c)
 
 
@@ -107,7 +133,7 @@ QUICK = tuple(c for c in CELLS if c in (
     Cell("grasp", "scale", scale=1.2), Cell("single-finger", "fingers", seed=0),
     Cell("single-finger", "left", hand="left"), Cell("grasp", "wrist"), Cell("grasp-rotation", "tilt"),
     Cell("grasp-rotation", "nominal"), Cell("single-finger", "noise", noise="tof"),
-    Cell("single-finger", "noise", noise="sr305")))
+    Cell("single-finger", "noise", noise="sr305"), Cell("grasp", "build", finger_radii=0.85)))
 QUICK_FRAMES = 45
 
 
@@ -148,7 +174,7 @@ def run_cell(cell: Cell, frames: int | None = None, progress=None) -> CellRun:
     sensor = noise_model(cell.noise)
     K = sensor.camera
     truth_shape = cell.shape
-    model = HandModel(truth_shape)
+    model = HandModel(truth_shape, cell.table)
     poses = cell.poses(frames)
     rng = np.random.default_rng(1)
     per, fits, shapes, wall = [], [], [], []
@@ -166,7 +192,7 @@ def run_cell(cell: Cell, frames: int | None = None, progress=None) -> CellRun:
             shapes.append(state.shape if state.hand_found else None)
             ok = False
             if state.hand_found:      # the label-free fit on the camera's frame (as eval does)
-                est = HandShape(state.shape.scale, state.shape.finger_scale, cell.hand)
+                est = replace(state.shape, hand=cell.hand)
                 fm = measures.setdefault(est, FitMeasure(HandModel(est)))
                 ok = fm.measure(state.pose, segment_hand(depth, K), K).ok
             fits.append(ok)

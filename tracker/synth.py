@@ -22,7 +22,7 @@ import numpy as np
 from .camera import Intrinsics, project
 from .io import RecordingMeta, RecordingWriter
 from .model import (ANGLE_INDEX, ANGLE_NAMES, FINGER_LABEL, FINGERS, JOINT_NAMES, HandModel,
-                    HandShape, Pose, apply_coupling, load_table)
+                    HandShape, HandTable, Pose, apply_coupling, load_table)
 from .noise import NOISES, KinectNoise, noise_model  # noqa: F401  (KinectNoise: used from here)
 from .render import Renderer, Rendering
 
@@ -210,6 +210,26 @@ def gesture_poses(gestures: Iterable[str], frames: int | None = None, seed: int 
 
 
 # --------------------------------------------------------------------------- ground truth
+
+def built_table(finger_radii: float = 1.0, palm_width: float = 1.0) -> HandTable:
+    """The assets table for a hand of another build than the model's: every finger's radii
+    times ``finger_radii``; the palm ``palm_width`` times as wide (its blobs' centres and radii
+    across the hand, and the fingers' bases with them). Lengths, limits and coupling are the
+    table's. For synthetic hands the tracker's model does not describe: its shape estimate
+    (tracker.shape) fits the scale and the finger lengths only."""
+    import copy
+    from dataclasses import replace
+
+    table = load_table()
+    raw = copy.deepcopy(table.raw)
+    for g in raw["fingers"].values():
+        g["radii"] = [r * finger_radii for r in g["radii"]]
+        g["base"][0] *= palm_width
+    for centre, radii in raw["palm"]["blobs"]:
+        centre[0] *= palm_width
+        radii[0] *= palm_width
+    return replace(table, raw=raw)
+
 
 def fingertip_visibility(tips_px: np.ndarray, tip_depth_mm: np.ndarray, r: Rendering,
                          tol_mm: float = 8.0, radius_px: int = 1) -> np.ndarray:
