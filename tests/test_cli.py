@@ -77,3 +77,18 @@ def test_a_missing_package_is_one_line_naming_it_and_the_set_up(module, args, st
                          timeout=120)
     one_line_error(res, "'cv2' is not installed", "./run.sh")
     assert res.returncode == status
+
+
+def test_estimate_build_turns_on_the_builds_estimate():
+    """--estimate-build (track, calibrate, eval) gives the tracker a config estimating the
+    fingers' thickness and the palm's width; without it the default config (off)."""
+    from tracker.__main__ import _shape_options, build_parser
+
+    parse = build_parser().parse_args
+    kw = _shape_options(parse(["track", "REC", "--out", "t.jsonl", "--estimate-build"]))
+    assert kw["config"].shape.estimate_thickness and kw["config"].shape.estimate_palm_width
+    kw = _shape_options(parse(["calibrate", "REC", "--out", "s.json", "--hand-scale", "0.9",
+                               "--estimate-build"]))
+    assert kw["shape"].scale == 0.9 and kw["fix_scale"] and kw["config"].shape.estimate_thickness
+    assert "config" not in _shape_options(parse(["track", "REC", "--out", "t.jsonl"]))
+    assert "config" not in _shape_options(parse(["eval", "REC"]))

@@ -104,7 +104,20 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _shape_options(args: argparse.Namespace) -> dict:
-    """Tracker keywords of ``--hand-scale`` and ``--shape`` (one-line errors on bad input)."""
+    """Tracker keywords of ``--hand-scale``, ``--shape`` and ``--estimate-build`` (one-line
+    errors on bad input)."""
+    kw = _size_options(args)
+    if getattr(args, "estimate_build", False):
+        from dataclasses import replace
+
+        from .config import TrackerConfig
+
+        c = TrackerConfig()
+        kw["config"] = replace(c, shape=replace(c.shape, estimate_thickness=True, estimate_palm_width=True))
+    return kw
+
+
+def _size_options(args: argparse.Namespace) -> dict:
     import json
 
     from .model import HandShape
@@ -268,6 +281,14 @@ def _add_shape_options(s: argparse.ArgumentParser) -> None:
                    "wrist to middle fingertip); default: estimated while tracking")
     g.add_argument("--shape", metavar="SHAPE.json", help="a hand shape written by calibrate "
                    "(scale and finger lengths), kept as it is")
+    _add_build_option(s)
+
+
+def _add_build_option(s: argparse.ArgumentParser) -> None:
+    s.add_argument("--estimate-build", action="store_true",
+                   help="also estimate the fingers' thickness and the palm's width (off by default: "
+                   "on rendered hands it fixes hands of another build, on real SR305 frames it "
+                   "is not yet reliable)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -335,6 +356,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="default: the recording's hand (right when unknown)")
     s.add_argument("--hand-scale", type=float, default=None, metavar="S",
                    help="keep this overall scale and estimate only the finger lengths")
+    _add_build_option(s)
     s.add_argument("--overwrite", action="store_true", help="replace SHAPE.json if it exists")
     s.set_defaults(func=cmd_calibrate)
 
