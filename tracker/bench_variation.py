@@ -5,7 +5,8 @@ wrist, tilts within the paper's eq. (1) and one camera. Here the six sequences' 
 crossed with what it leaves out (issue 12): hand scale 0.8 to 1.2, finger lengths drawn within
 +-8 %, the left hand, a bending wrist, palm tilts to +-40 deg, each camera noise model
 (:mod:`tracker.noise`), and hands of another build than the model's (fingers 20 % thicker or
-15 % thinner, the palm 12 % wider or 10 % narrower: shapes its estimate does not fit). Not the full cross product: each variation is applied to two or three
+15 % thinner, the palm 12 % wider or 10 % narrower: the default shape estimate fits the size
+and finger lengths only). Not the full cross product: each variation is applied to two or three
 sequences (:data:`CELLS`), and every sequence has a nominal cell (Kinect noise, the model's
 right hand) to compare with, over the same frames. A fresh default
 :class:`~tracker.pipeline.Tracker` (shape estimation on, never told the true shape) tracks each

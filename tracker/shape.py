@@ -126,8 +126,9 @@ class ShapeEstimator:
         new = cur * (1.0 + rel)
         new[0] = np.clip(new[0], *cfg.scale_range)
         new[1:6] = np.clip(new[1:6], *cfg.finger_range)
-        new[6] = np.clip(new[6], *cfg.thickness_range)
-        new[7] = np.clip(new[7], *cfg.palm_width_range)
+        for i, bounds in ((6, cfg.thickness_range), (7, cfg.palm_width_range)):
+            if i in free:                    # (a build given and kept stays as it is)
+                new[i] = np.clip(new[i], *bounds)
         self.steps += 1
         self.frames, self.build_frames = 0, 0
         self.H, self.g = np.zeros((N_SHAPE, N_SHAPE)), np.zeros(N_SHAPE)
