@@ -123,16 +123,17 @@ def variation_fit_picture(out: Path, frames: int = 45) -> None:
 
     tiles = []
     for cell in bv.QUICK:
-        if cell.kind == "nominal":
+        if cell.kind in ("nominal", "build"):       # (the builds: builds_fit_picture)
             continue
         pic, s, _ = _tracked_fit(cell, frames)
         tiles.append(viz.fit_tile(pic, 260, f"{cell.sequence}, {cell.label}: scale {s.shape.scale:.2f}"))
     viz.save_png(out, viz.grid(tiles, columns=4))
 
 
-def _tracked_fit(cell, frames: int, background_mm: float | None = None):
+def _tracked_fit(cell, frames: int, background_mm: float | None = None, config=None, curve: bool = False):
     """Track a variation or motion cell's first ``frames`` frames from frame 0 with a fresh
-    tracker; the last frame's fit picture, its state and its local pose error (deg)."""
+    tracker (of ``config``, default the default); the last frame's fit picture, its state and
+    its local pose error (deg), and with ``curve`` every frame's local error too."""
     from tracker.evaluate import frame_errors
     from tracker.fit import segment_hand
     from tracker.model import HandModel
@@ -143,18 +144,50 @@ def _tracked_fit(cell, frames: int, background_mm: float | None = None):
 
     sensor = noise_model(cell.noise)
     K = sensor.camera
-    model = HandModel(cell.shape)
+    model = HandModel(cell.shape, cell.table)
     rng = np.random.default_rng(1)
     with Renderer(K, model, background_mm=background_mm or BACKGROUND_MM) as scene, \
-            Tracker(K, hand=cell.hand) as tr:
+            Tracker(K, hand=cell.hand, **({"config": config} if config else {})) as tr:
+        per = []
         for i, p in enumerate(cell.poses(frames)):
             r = scene.render(p, with_points=False)
             depth = sensor.apply(r.depth_mm, rng)
             s = tr.update(depth, t=i / FPS)
-        err = frame_errors(s.to_json(), ground_truth(i, i / FPS, p, model, r, K))
+            if curve or i == frames - 1:
+                e = frame_errors(s.to_json(), ground_truth(i, i / FPS, p, model, r, K))
+                per.append(np.nan if e is None else e["local_deg"])
         with Renderer(K, tr.model) as show:
             labels = show.render(s.pose, with_points=False).labels
-    return viz.fit_picture(depth, segment_hand(depth, K).mask, labels), s, err["local_deg"]
+    pic = viz.fit_picture(depth, segment_hand(depth, K).mask, labels)
+    return (pic, s, per[-1], np.array(per)) if curve else (pic, s, per[-1])
+
+
+def builds_fit_picture(out: Path, frames: int = 150) -> None:
+    """Hands of another build than the model's (bench variation's build cells) tracked from
+    frame 0 by the default tracker (size and finger lengths estimated) and with the build
+    estimated too (ShapeConfig.estimate_thickness, _palm_width): the last frame's fit, and the
+    local pose error of every frame."""
+    from dataclasses import replace
+
+    from tracker.bench_variation import Cell
+    from tracker.config import TrackerConfig
+
+    c = TrackerConfig()
+    on = replace(c, shape=replace(c.shape, estimate_thickness=True, estimate_palm_width=True))
+    rows = []
+    for cell in (Cell("grasp", "build", finger_radii=0.85), Cell("abduction", "build", palm_width=1.12)):
+        tiles, curves = [], {}
+        for config, how in ((None, "default"), (on, "build estimated")):
+            pic, s, err, per = _tracked_fit(cell, frames, config=config, curve=True)
+            tiles.append(viz.fit_tile(pic, 260, f"{how}, frame {frames - 1}: {err:.1f} deg"))
+            curves["default" if config is None else "estimated"] = per
+        means = [float(np.nanmean(v)) for v in curves.values()]
+        title = (f"{cell.sequence}, {cell.label}: mean {means[0]:.2f} / {means[1]:.2f} deg; "
+                 f"estimated thickness {s.shape.finger_thickness:.2f}, palm {s.shape.palm_width:.2f}")
+        plot = viz.line_plot(curves, title, "local error (deg)",
+                             size=(tiles[0].shape[1] * 2 + 4, tiles[0].shape[0]))
+        rows.append(np.hstack([viz.grid(tiles, columns=2), viz.grid([plot], columns=1)]))
+    viz.save_png(out, np.vstack(rows))
 
 
 def motions_fit_picture(out: Path) -> None:
@@ -265,6 +298,7 @@ if __name__ == "__main__":
     held_still_picture(docs / "fit_held_still.png")
     start_scale_picture(docs / "start_scales.png")
     motions_fit_picture(docs / "fit_motions.png")
+    builds_fit_picture(docs / "fit_builds.png")
     print("wrote docs/hand_model.png, docs/synthetic_sequences.png, docs/sr305_detection.png, "
           + ", ".join(str(p.relative_to(ROOT)) for p in fits) + ", docs/fit_variations.png, docs/fit_held_still.png, docs/start_scales.png, "
-          "docs/fit_motions.png")
+          "docs/fit_motions.png, docs/fit_builds.png")
