@@ -167,13 +167,10 @@ def builds_fit_picture(out: Path, frames: int = 150) -> None:
     frame 0 by the default tracker (size and finger lengths estimated) and with the build
     estimated too (ShapeConfig.estimate_thickness, _palm_width): the last frame's fit, and the
     local pose error of every frame."""
-    from dataclasses import replace
-
     from tracker.bench_variation import Cell
     from tracker.config import TrackerConfig
 
-    c = TrackerConfig()
-    on = replace(c, shape=replace(c.shape, estimate_thickness=True, estimate_palm_width=True))
+    on = TrackerConfig().estimating_build()
     rows = []
     for cell in (Cell("grasp", "build", finger_radii=0.85), Cell("abduction", "build", palm_width=1.12)):
         tiles, curves = [], {}

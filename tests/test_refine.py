@@ -213,17 +213,15 @@ def test_tracker_estimates_thicker_fingers_when_asked():
     told: with the build's estimate on (ShapeConfig), the thickness comes within 6 % of the
     truth after 90 frames (measured 1.17 after 150) and the palm's width stays within 4 % of 1;
     by default it is not estimated."""
-    from dataclasses import replace as replace_
-
     from tracker.bench_variation import Cell
-    from tracker.config import ShapeConfig, TrackerConfig
+    from tracker.config import TrackerConfig
     from tracker.pipeline import Tracker
 
     cell = Cell("single-finger", "build", finger_radii=1.2)
     rng = np.random.default_rng(1)
     with Renderer(K, HandModel(cell.shape, cell.table), background_mm=BACKGROUND_MM) as r:
         depths = [KinectNoise().apply(r.render(p, with_points=False).depth_mm, rng) for p in cell.poses(90)]
-    on = TrackerConfig(shape=replace_(ShapeConfig(), estimate_thickness=True, estimate_palm_width=True))
+    on = TrackerConfig().estimating_build()
     with Tracker(K, config=on) as tr:
         for i, d in enumerate(depths):
             s = tr.update(d, t=i / 30)
@@ -283,7 +281,8 @@ def test_the_build_is_estimated_only_when_asked_and_only_from_frames_that_show_i
         for _ in range(frames):
             cur = np.array([shape.scale] + [dict(shape.finger_scale).get(f, 1.0) for f in FINGERS] +
                            [shape.finger_thickness, shape.palm_width])
-            est.add(H, H @ (cur / truth - 1.0), build=build)
+            g = H @ (cur / truth - 1.0)
+            est.add(*((H, g) if build else (H[:6, :6], g[:6])))
             if est.due:
                 shape = est.step(shape)
             if est.frozen:

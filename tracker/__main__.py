@@ -108,12 +108,9 @@ def _shape_options(args: argparse.Namespace) -> dict:
     errors on bad input)."""
     kw = _size_options(args)
     if getattr(args, "estimate_build", False):
-        from dataclasses import replace
-
         from .config import TrackerConfig
 
-        c = TrackerConfig()
-        kw["config"] = replace(c, shape=replace(c.shape, estimate_thickness=True, estimate_palm_width=True))
+        kw["config"] = TrackerConfig().estimating_build()
     return kw
 
 

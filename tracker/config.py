@@ -7,7 +7,7 @@ measured on the synthetic benchmarks elsewhere.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 
 @dataclass(frozen=True)
@@ -478,3 +478,8 @@ class TrackerConfig:
     #: a tracked frame's refinement also starts from that prediction (the last pose, moved
     #: on), and keeps the better fit (Tracker._refine_tracked)
     refine_prediction: bool = True
+
+    def estimating_build(self) -> "TrackerConfig":
+        """This config with the build (the fingers' thickness, the palm's width) estimated too
+        (ShapeConfig.estimate_thickness, estimate_palm_width; ``--estimate-build``)."""
+        return replace(self, shape=replace(self.shape, estimate_thickness=True, estimate_palm_width=True))

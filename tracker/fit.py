@@ -236,7 +236,7 @@ class SkinDistance:
     """
 
     #: the grids reach this far beyond the palm and forearm, and the forearm's this far from
-    #: the wrist (m, at scale 1; the grids are a scale-1 hand's, looked up at x / scale)
+    #: the wrist (m, at scale 1; the grids are a scale-1 hand's, looked up at x / axis_scale)
     grid_margin_m = 0.02
     forearm_reach_m = 0.22
     #: the forearm's samples and grid are this many times coarser than the palm's
@@ -247,7 +247,6 @@ class SkinDistance:
         # the rigid pieces that are not capsules: the palm (bone 0) and the forearm
         self.rigid = [pc for pc in model.pieces if pc.bone in (0, FOREARM_BONE)]
         self.grids = _grids(model.shape.hand, spacing_m, step_m)
-        self.scale = model.shape.scale
         # each rigid piece's grid is a scale-1 hand's, scaled along its frame's axes: the palm
         # also across by its width (HandShape.palm_width)
         s, w = model.shape.scale, model.shape.palm_width
@@ -286,11 +285,10 @@ class SkinDistance:
         n = np.empty((len(self.rigid), len(points), 3))
         for r, (pc, grid) in enumerate(zip(self.rigid, self.grids)):
             B, D = kin.bones[pc.bone], self.axis_scale[r]
+            dl, nl = grid.lookup((points - B[:3, 3]) @ B[:3, :3] / D)
             if D[0] == D[1] == D[2]:              # a uniform scale: distances scale with it
-                dl, nl = grid.lookup((points - B[:3, 3]) @ B[:3, :3] / D[0])
                 d[r], n[r] = dl * D[0], nl @ B[:3, :3].T
                 continue
-            dl, nl = grid.lookup((points - B[:3, 3]) @ B[:3, :3] / D)
             m = nl / D                            # (tracker.kernels: the scaled piece's normal)
             length = np.maximum(np.linalg.norm(m, axis=1), 1e-12)
             d[r], n[r] = dl / length, (m / length[:, None]) @ B[:3, :3].T
@@ -322,7 +320,7 @@ class SkinDistance:
         far = d > self.grid_margin_m
         for pc, grid, D in zip(self.rigid, self.grids, self.axis_scale) if far.any() else ():
             B = kin.bones[pc.bone]
-            local = (points[far] - B[:3, 3]) @ B[:3, :3] / (D[0] if D[0] == D[1] == D[2] else D)
+            local = (points[far] - B[:3, 3]) @ B[:3, :3] / D
             d[far] = np.minimum(d[far], grid.tree.query(local)[0] * D.min())
         return d
 

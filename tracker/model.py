@@ -346,6 +346,11 @@ def _hull(points: np.ndarray) -> trimesh.Trimesh:
     return trimesh.Trimesh(verts, faces, process=False)
 
 
+def _across(shape: HandShape) -> np.ndarray:
+    """The hand frame's scaling of the palm's width (x: across the hand)."""
+    return np.array([shape.palm_width, 1.0, 1.0])
+
+
 def tapered_capsule(length: float, r0: float, r1: float, subdivisions: int = 2) -> trimesh.Trimesh:
     """Smooth capsule along +y from the origin whose far end reaches y = ``length``.
 
@@ -366,7 +371,7 @@ class HandModel:
         self.table = table or load_table()
         raw = self.table.raw
         s = shape.scale
-        across = self._across = np.array([shape.palm_width, 1.0, 1.0])     # x: across the hand
+        across = _across(shape)
         self.wrist = np.asarray(raw["wrist"], float) * s
         self.base = {}      # finger -> (base position, base rotation) in the hand frame
         self.lengths = {}   # finger -> 3 segment lengths
@@ -458,7 +463,7 @@ class HandModel:
     def _build_pieces(self) -> list[Piece]:
         raw = self.table.raw
         s = self.shape.scale
-        w = self._across
+        w = _across(self.shape)
         pts = [_ellipsoid_points(np.asarray(c) * s * w, np.asarray(r) * s * w) for c, r in raw["palm"]["blobs"]]
         pieces = [Piece("palm", LABELS["palm"], 0, _hull(np.vstack(pts)))]
         fa = raw["forearm"]

@@ -446,14 +446,15 @@ class Tracker:
         if not state.fit.ok:
             return
         flex = np.degrees(self.refiner.chains.free_of(state.pose.angles)[:, [0, 2]]).mean(1)
+        straight = int((flex < cfg.straight_deg).sum())
         # until the estimate first comes near the answer, only frames that show the fingers
         # straight; from then on any frame that fits (a folded finger's segments show its length)
-        if not (cfg.folded_once_near and est.came_near) and (flex < cfg.straight_deg).sum() < cfg.straight_fingers:
+        if not (cfg.folded_once_near and est.came_near) and straight < cfg.straight_fingers:
             return
-        # the build (fingers' thickness, palm's width) only from frames with every finger
-        # straight: curled fingers pressed together pass for thick ones
-        est.add(*self.refiner.shape_system(state.pose, data, build=est.estimates_build),
-                build=(flex < cfg.straight_deg).sum() >= cfg.build_straight_fingers)
+        # the build (fingers' thickness, palm's width), when estimated, only from frames with
+        # every finger straight: curled fingers pressed together pass for thick ones
+        build = est.estimates_build and straight >= cfg.build_straight_fingers
+        est.add(*self.refiner.shape_system(state.pose, data, build=build))
         if est.due:
             self.set_shape(est.step(self.model.shape))
 

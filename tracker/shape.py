@@ -77,18 +77,14 @@ class ShapeEstimator:
         """The fingers' thickness or the palm's width is estimated (ShapeConfig)."""
         return self.config.estimate_thickness or self.config.estimate_palm_width
 
-    def add(self, H: np.ndarray, g: np.ndarray, build: bool = True) -> None:
-        """One frame's normal equations (PoseRefiner.shape_system: (8, 8) and (8,), or those
-        of the size alone, (6, 6) and (6,)); with ``build`` False, what it says of the build
-        (thickness, palm width) is left out."""
+    def add(self, H: np.ndarray, g: np.ndarray) -> None:
+        """One frame's normal equations (PoseRefiner.shape_system): (8, 8) and (8,) with the
+        build, or (6, 6) and (6,) of the size alone (the frame says nothing of the build)."""
         n = len(g)
-        build = build and n == N_SHAPE
-        if not build:                       # the size's rows alone
-            H, g, n = H[:6, :6], g[:6], 6
         self.H[:n, :n] += H
         self.g[:n] += g
         self.frames += 1
-        self.build_frames += int(build)
+        self.build_frames += int(n == N_SHAPE)
 
     @property
     def due(self) -> bool:
