@@ -54,11 +54,14 @@ def md_escape(text: str) -> str:
 
 
 def fit_text(fit) -> str:
-    """The tracker's fit for the status line: " · fit ok", or both terms when it is off."""
+    """The tracker's fit for the status line: " · fit ok", or both terms when it is off (or
+    the share of the hand the model leaves out, when that is what fails: Fit.holds)."""
     if fit is None or not np.isfinite(fit.data_to_model_mm):
         return ""
-    if fit.ok:
+    if fit.holds():
         return " · fit ok"
+    if fit.ok:
+        return f" · fit off: {100 * fit.unexplained:.0f} % of the hand unexplained"
     return (f" · fit off: data to model {fit.data_to_model_mm:.1f} mm, "
             f"model to data {100 * fit.model_to_data:.0f} %")
 

@@ -204,17 +204,14 @@ def motions_fit_picture(out: Path) -> None:
     viz.save_png(out, viz.grid(tiles, columns=5))
 
 
-def held_still_picture(out: Path, frame: int = 5, showings=(0, 5, 10, 20, 29)) -> None:
-    """A real SR305 frame held still (shown 30 times at 30 fps, as tracker.bench_real.held_still
-    does): the fitted model over the depth at some of the showings; a row each for the tracker
-    without the refinement of the motion's prediction (TrackerConfig.refine_prediction) and
-    without the detected tips held in the image (RefineConfig.tracked_tip_weight), with the
-    first, and with both (now); annotated tips as white rings, the model's tips as dots."""
+def _held_still_tiles(frame: int, rows, showings) -> list:
+    """Tiles of a real SR305 open-hand frame held still (shown 30 times at 30 fps, as
+    tracker.bench_real.held_still does), a row per (name, TrackerConfig) of ``rows``: the
+    fitted model over the depth at ``showings``; annotated tips as white rings, the model's
+    tips as dots."""
     import cv2
-    from dataclasses import replace
 
     from tracker.bench_real import REAL_DIR, TIP_RADIUS_PX
-    from tracker.config import TrackerConfig
     from tracker.evaluate import read_annotations
     from tracker.fit import segment_hand
     from tracker.io import RecordingReader
@@ -227,11 +224,7 @@ def held_still_picture(out: Path, frame: int = 5, showings=(0, 5, 10, 20, 29)) -
     depth = R.depth_mm(frame)
     mask = segment_hand(depth, K).mask
     truth = {f: t for f, t in read_annotations(rec)["frames"][str(frame)]["fingertips"].items() if t}
-    tiles = []
-    base = TrackerConfig()
-    rows = (("neither", replace(base, refine_prediction=False, refine=replace(base.refine, tracked_tip_weight=0.0))),
-            ("prediction", replace(base, refine=replace(base.refine, tracked_tip_weight=0.0))),
-            ("now", base))
+    tiles, box = [], None
     for name, cfg in rows:
         with Tracker(K, hand="right", fps=30, config=cfg) as tr:
             for i in range(max(showings) + 1):
@@ -240,15 +233,54 @@ def held_still_picture(out: Path, frame: int = 5, showings=(0, 5, 10, 20, 29)) -
                     continue
                 with Renderer(K, tr.model) as show:
                     labels = show.render(s.pose, with_points=False).labels
-                pic = viz.fit_picture(depth, mask, labels, crop=None)
+                # the hand's readings: the tracker's detected object (the measure's nearest
+                # object is the person's belly on frames 0 and 1), at the camera's resolution
+                obj = s.detection.object_mask if s.detection.object_mask is not None else mask
+                obj = cv2.resize(obj.astype(np.uint8), depth.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0
+                pic = viz.fit_picture(depth, obj, labels, crop=None)
                 for t in truth.values():
                     cv2.circle(pic, (int(t[0]), int(t[1])), 8, (255, 255, 255), 1, cv2.LINE_AA)
                 tips = tr.model_fingertips_px(s)
                 pic = viz.draw_fingertips(pic, tips, radius=4)
-                ys, xs = np.nonzero(mask)
-                pic = pic[max(0, ys.min() - 30):ys.max() + 10, max(0, xs.min() - 30):xs.max() + 30]
+                # cut to the annotated tips and the first showing's model (the measure's
+                # nearest object, the mask, is the belly on some frames)
+                if box is None:
+                    ys, xs = np.nonzero(labels)
+                    us, vs = zip(*truth.values())
+                    box = (max(0, int(min(ys.min(), min(vs))) - 30), int(max(ys.max(), max(vs))) + 10,
+                           max(0, int(min(xs.min(), min(us))) - 30), int(max(xs.max(), max(us))) + 30)
+                pic = pic[box[0]:box[1], box[2]:box[3]]
                 kept = sum(np.hypot(*(np.asarray(tips[f]) - t)) <= TIP_RADIUS_PX for f, t in truth.items())
                 tiles.append(viz.fit_tile(pic, 220, f"{name}, showing {i}: {kept} of {len(truth)} tips"))
+    return tiles
+
+
+def held_still_picture(out: Path, frame: int = 5, showings=(0, 5, 10, 20, 29)) -> None:
+    """A real SR305 frame held still: a row each for the tracker without the refinement of
+    the motion's prediction (TrackerConfig.refine_prediction) and without the detected tips
+    held in the image (RefineConfig.tracked_tip_weight), with the first, and with both (and
+    the last pose kept as a candidate: now)."""
+    from dataclasses import replace
+
+    from tracker.config import TrackerConfig
+
+    base = TrackerConfig()
+    rows = (("neither", replace(base, refine_prediction=False, keep_last=False,
+                                refine=replace(base.refine, tracked_tip_weight=0.0))),
+            ("prediction", replace(base, keep_last=False, refine=replace(base.refine, tracked_tip_weight=0.0))),
+            ("now", base))
+    viz.save_png(out, viz.grid(_held_still_tiles(frame, rows, showings), columns=len(showings)))
+
+
+def kept_pose_picture(out: Path, frames=(0, 2), showings=(0, 5, 10, 20, 29)) -> None:
+    """The real open-hand frames whose model walked off when held still, before the last pose
+    was kept as a candidate (TrackerConfig.keep_last) and now."""
+    from dataclasses import replace
+
+    from tracker.config import TrackerConfig
+
+    rows = (("before", replace(TrackerConfig(), keep_last=False)), ("now", TrackerConfig()))
+    tiles = [t for f in frames for t in _held_still_tiles(f, rows, showings)]
     viz.save_png(out, viz.grid(tiles, columns=len(showings)))
 
 
@@ -293,9 +325,10 @@ if __name__ == "__main__":
     fits = sr305_fit_pictures(docs)
     variation_fit_picture(docs / "fit_variations.png")
     held_still_picture(docs / "fit_held_still.png")
+    kept_pose_picture(docs / "fit_kept_pose.png")
     start_scale_picture(docs / "start_scales.png")
     motions_fit_picture(docs / "fit_motions.png")
     builds_fit_picture(docs / "fit_builds.png")
     print("wrote docs/hand_model.png, docs/synthetic_sequences.png, docs/sr305_detection.png, "
-          + ", ".join(str(p.relative_to(ROOT)) for p in fits) + ", docs/fit_variations.png, docs/fit_held_still.png, docs/start_scales.png, "
+          + ", ".join(str(p.relative_to(ROOT)) for p in fits) + ", docs/fit_variations.png, docs/fit_held_still.png, docs/fit_kept_pose.png, docs/start_scales.png, "
           "docs/fit_motions.png, docs/fit_builds.png")

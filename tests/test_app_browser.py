@@ -131,7 +131,7 @@ def check_meters_status_and_calibration(page, log_path: Path, proc) -> None:
     wait_until(lambda: any(x["level"] and float(x["level"]) > 0.4 for x in meters(page)), 60,
                "a flexion past its threshold on a meter", proc)
     status = page.inner_text("body")
-    assert re.search(r"fit ok|fit off: data to model [0-9.]+ mm, model to data [0-9]+ %", status), status
+    assert re.search(r"fit ok|fit off: (data to model [0-9.]+ mm, model to data [0-9]+ %|[0-9]+ % of the hand unexplained)", status), status
     assert re.search(r"hand length \d{3} mm \((estimating|estimated|the model's; not estimated yet)\)", status)
     page.get_by_role("button", name="Recalibrate").click()
     wait_until(lambda: "estimating the hand's size anew" in page.inner_text("body"), 20,

@@ -205,6 +205,8 @@ def test_the_status_shows_the_fit_and_the_hand_length():
     assert fit_text(Fit(3.1, 0.04, True)) == " · fit ok"
     assert fit_text(Fit(11.7, 0.42, False)) == " · fit off: data to model 11.7 mm, model to data 42 %"
     assert fit_text(None) == "" and fit_text(Fit.none()) == ""
+    # both terms within their bounds, but a third of the hand's points far from the model
+    assert fit_text(Fit(6.0, 0.03, True, 0.33)) == " · fit off: 33 % of the hand unexplained"
     snap = SimpleNamespace(hand_length_mm=182.4, shape_state="estimating")
     assert shape_text(snap) == "hand length **182 mm** (estimating)"
     assert "not estimated yet" in shape_text(SimpleNamespace(hand_length_mm=190.0, shape_state="model"))

@@ -80,7 +80,8 @@ def test_the_true_pose_fits_and_a_wrong_one_does_not(frame):
     behind = pose.copy()
     behind.palm_center = pose.palm_center + [0.0, 0.0, -0.06]     # 6 cm behind the hand
     assert not fm.measure(behind, hand, K).ok
-    assert Fit.none().to_json() == {"data_to_model_mm": float("inf"), "model_to_data": 1.0, "ok": False}
+    assert Fit.none().to_json() == {"data_to_model_mm": float("inf"), "model_to_data": 1.0, "ok": False,
+                                    "unexplained": 1.0}
     assert not fm.measure(None, hand, K).ok
 
 
@@ -90,3 +91,29 @@ def test_region_points_keeps_the_ball(frame):
     assert len(h.points) > 500
     assert np.linalg.norm(h.points - pose.palm_center, axis=1).max() <= 0.1
     assert h.mask.sum() == len(h.points) and (h.depth_mm[h.mask] > 0).all()
+
+
+def test_a_fist_over_an_open_hand_fits_but_leaves_its_fingers_unexplained():
+    """The measure's two terms pass a fist laid over an open hand's palm: its points lie on the
+    palm and the forearm, and the palm's skin on the hand (on a real SR305 frame held still the
+    model collapsed so: data to model 6 mm, model to data 1 %, every tip 100 px off). The share
+    of the hand's points more than 15 mm from the skin tells it (the tracker's test, Fit.holds):
+    measured 0.18 here, 0 for the true pose."""
+    from tracker.config import TrackerConfig
+    from tracker.model import ANGLE_NAMES, FINGERS
+
+    m = HandModel()
+    pose = sequence_poses("abduction")[0]
+    with Renderer(K, m, background_mm=BACKGROUND_MM) as r:
+        depth = KinectNoise().apply(r.render(pose, with_points=False).depth_mm, np.random.default_rng(0))
+    hand = region_points(depth, (depth > 0) & (depth < 1500), K, pose.palm_center, TrackerConfig().hand_reach_m)
+    fm = FitMeasure(m)
+    true = fm.measure(pose, hand, K)
+    assert true.holds() and true.unexplained < 0.01
+    fist = pose.copy()
+    fist.angles = np.array([np.radians(100 if n.endswith("flex") and n.split("_")[0] in FINGERS[1:] else
+                                       60 if n.startswith("thumb") and n.endswith("flex") else 0)
+                            if n.split("_")[0] in FINGERS else a for n, a in zip(ANGLE_NAMES, pose.angles)])
+    fit = fm.measure(fist, hand, K)
+    assert fit.ok and fit.unexplained > 0.16 and not fit.holds(), fit
+    assert fit.to_json()["unexplained"] == pytest.approx(fit.unexplained, abs=1e-4)

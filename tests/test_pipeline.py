@@ -408,7 +408,7 @@ def test_track_cli_on_the_sr305_frames(tmp_path):
             m = project(np.asarray(model_uv)[None], RecordingReader(sr305).intrinsics)[0]
             err = np.hypot(*(m - true[f]))
             assert err < 15, f"frame {t['frame']}: model's {f} tip {err:.0f} px off"
-        assert set(t["fit"]) == {"data_to_model_mm", "model_to_data", "ok"}
+        assert set(t["fit"]) == {"data_to_model_mm", "model_to_data", "ok", "unexplained"}
     # eval without gt.jsonl: the label-free fit and the annotated tips
     r = subprocess.run([sys.executable, "-m", "tracker", "eval", str(sr305), "--track", str(out),
                         "--plots", str(tmp_path / "plots")], capture_output=True, text=True)
@@ -499,15 +499,20 @@ def test_a_real_hand_held_still_keeps_its_fingertips():
     80.5 %, no restarts. With the SR305's 640 x 480 frames binned to 320 x 240
     (tracker.clean.reduce_depth) instead of subsampled: 88 % and 85.5 %, no restarts (with
     the forearm's principal axis alone, frame 7 sliding restarted on every other frame, the
-    axis swinging by 74 deg between frames of a body's edge beside the forearm)."""
+    axis swinging by 74 deg between frames of a body's edge beside the forearm).
+
+    Over all 8 frames the model still walked off (84 % still, 82 % sliding): the refinements
+    of a tracked frame drift a few pixels a frame from a pose that fits better by the score
+    that chooses among them. The last pose itself, unrefined, is now a candidate too
+    (TrackerConfig.keep_last): 100 % and 93 %, no restarts."""
     from tests.conftest import REAL_DATA
     from tracker.bench_real import held_still
 
-    runs = [held_still(REAL_DATA / "sr305-open-hand", frames=(3, 4, 5, 7), shift_px=s) for s in (0, 1)]
+    runs = [held_still(REAL_DATA / "sr305-open-hand", shift_px=s) for s in (0, 1)]
     for res in runs:
-        assert res["frames"] == 4 and res["first_pct"] == 100.0, runs
+        assert res["frames"] == 8 and res["first_pct"] == 100.0, runs
     assert sum(r["restarts"] for r in runs) <= 3, runs
-    assert np.mean([r["last_pct"] for r in runs]) >= 80.0, runs
+    assert np.mean([r["last_pct"] for r in runs]) >= 90.0, runs
 
 
 def test_a_tracked_hand_takes_the_pieces_its_model_covers():
@@ -542,3 +547,23 @@ def test_a_tracked_hand_takes_the_pieces_its_model_covers():
     assert not joined[80:90, 130:135].any()              # the body behind
     assert joined[60:75, 150:200].all()                  # 1500 px: only its readings the model
     assert not joined[60:75, 210:250].any()              # covers (within 4 px) are taken
+
+
+def test_a_recovery_forgets_the_motion_before_it():
+    """A recovery (the fit bad for HypothesisConfig.recover_after frames, then the start's
+    candidates) replaces a pose that was wrong: the next frame's prediction must not move on
+    by the jump from it (before, it did: on a real open hand held still, the frame after a
+    recovery that had found every tip within 10 px lost them all, 35 to 82 px off)."""
+    poses = sequence_poses("abduction")[:10]
+    rng = np.random.default_rng(1)
+    with Renderer(K, HandModel(), background_mm=BACKGROUND_MM) as scene, Tracker(K) as tr:
+        depth = [KinectNoise().apply(scene.render(p, with_points=False).depth_mm, rng) for p in poses]
+        for d in depth[:8]:
+            tr.update(d)
+        tr._bad = tr.config.hypotheses.recover_after      # as after that many bad frames
+        s = tr.update(depth[8])
+        assert s.start is not None and not s.initialized  # a recovery, not a first start
+        p = tr._predicted()
+        assert np.allclose(p.palm_center, s.pose.palm_center) and np.allclose(p.rotation, s.pose.rotation)
+        s = tr.update(depth[9])
+        assert np.degrees(np.abs(s.pose.angles - poses[9].angles)).mean() < 3.0

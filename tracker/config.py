@@ -249,6 +249,14 @@ class FitConfig:
     #: a frame fits when data to model < max_data_to_model_mm and model to data < max_model_to_data
     max_data_to_model_mm: float = 8.0
     max_model_to_data: float = 0.15
+    #: the tracker also counts a frame bad (a start follows, tracker.pipeline) when more than
+    #: max_unexplained of the hand's points lie farther than unexplained_mm from the skin,
+    #: though it fits: a model folded into a fist over an open real hand explains the palm
+    #: (data to model 6 mm, model to data 1 %) and leaves the fingers out. On the real SR305
+    #: frames held still, those above 0.1 had lost 99 % of their tips, those below 9 %; on
+    #: the variation cells no frame passes 0.11
+    unexplained_mm: float = 15.0
+    max_unexplained: float = 0.15
     #: the distance to the palm and forearm skin: spacing of their surface samples and of
     #: their distance grids (m)
     sample_spacing_m: float = 0.0015
@@ -346,6 +354,8 @@ class HypothesisConfig:
     back_cost: float = 1.0
     #: the fit stays bad this many frames: try the candidates again
     recover_after: int = 3
+    #: a recovery also tries a fresh start (the first frame's, without the last pose)
+    recover_fresh: bool = True
 
 
 @dataclass(frozen=True)
@@ -478,6 +488,10 @@ class TrackerConfig:
     #: a tracked frame's refinement also starts from that prediction (the last pose, moved
     #: on), and keeps the better fit (Tracker._refine_tracked)
     refine_prediction: bool = True
+    #: the last pose itself, unrefined, is a candidate too: on the real SR305 open hand held
+    #: still 30 frames the model kept 100 / 93 % of its tips (still / sliding 1 px a frame)
+    #: instead of 84 / 82 %
+    keep_last: bool = True
 
     def estimating_build(self) -> "TrackerConfig":
         """This config with the build (the fingers' thickness, the palm's width) estimated too

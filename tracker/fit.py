@@ -334,15 +334,23 @@ class Fit:
     data_to_model_mm: float      # median distance of the hand's points to the skin
     model_to_data: float         # share (0..1) of palm and finger skin vertices where no hand is
     ok: bool
+    #: share (0..1) of the hand's points farther than FitConfig.unexplained_mm from the skin
+    unexplained: float = 0.0
 
     def to_json(self) -> dict:
         return {"data_to_model_mm": round(float(self.data_to_model_mm), 3),
-                "model_to_data": round(float(self.model_to_data), 4), "ok": bool(self.ok)}
+                "model_to_data": round(float(self.model_to_data), 4), "ok": bool(self.ok),
+                "unexplained": round(float(self.unexplained), 4)}
+
+    def holds(self, config: FitConfig = FitConfig()) -> bool:
+        """The frame fits and the model leaves at most ``max_unexplained`` of the hand's
+        points unexplained (the tracker's test of a frame, FitConfig)."""
+        return bool(self.ok and self.unexplained <= config.max_unexplained)
 
     @classmethod
     def none(cls) -> "Fit":
         """No pose (no hand found) against a frame: nothing is explained."""
-        return cls(float("inf"), 1.0, False)
+        return cls(float("inf"), 1.0, False, 1.0)
 
 
 def free_space_depth(hand_depth_mm: np.ndarray, slack_px: int) -> np.ndarray:
@@ -410,7 +418,8 @@ class FitMeasure:
         verts = self.model.posed_vertices(pose, kin.bones)[self._hand_vertices]
         near = free_space_depth(hand.depth_mm, self.slack_px(hand, K))
         m2d = model_to_data_share(verts, near, K, cfg.behind_mm)
-        return Fit(d2m, m2d, d2m < cfg.max_data_to_model_mm and m2d < cfg.max_model_to_data)
+        return Fit(d2m, m2d, d2m < cfg.max_data_to_model_mm and m2d < cfg.max_model_to_data,
+                   float(np.mean(np.abs(distances) > cfg.unexplained_mm * 1e-3)))
 
 
 def reference_pieces(depth_mm: np.ndarray, mask: np.ndarray, reference, tol_mm: float = 30.0,

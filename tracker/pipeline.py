@@ -225,12 +225,15 @@ class Tracker:
             if self.config.start_detections > 1:
                 dets += self.detector.alternatives(depth_mm, det, self.config.start_detections - 1)
             scales = self._start_scales(det) if init else [self.model.shape.scale]
+            # a recovery also starts afresh, as the first frame does (the open hand named by
+            # its tips): the last pose, wrong, leads the parsing astray
+            fresh = [init] if init or not self.config.hypotheses.recover_fresh else [False, True]
             best = None
             for c in dets:
-                for scale in (scales if c is dets[0] else scales[:1]):
+                for scale, how in [(s, f) for s in (scales if c is dets[0] else scales[:1]) for f in fresh]:
                     if scale != self.model.shape.scale:
                         self.set_shape(replace(self.model.shape, scale=scale))
-                    st, res, data = self._start(c, depth_mm, timing, init)
+                    st, res, data = self._start(c, depth_mm, timing, how)
                     # the mean capped data-to-model distance (a median lets a body's broad
                     # surface pass for a hand lying on it) and the fit's model-to-data share
                     score = np.inf if res is None else \
@@ -245,7 +248,7 @@ class Tracker:
         else:
             state = self._track(det, predicted, timing, depth_mm)
             _, data = self._close_loop(state, det, depth_mm, timing, start=False, predicted=predicted)
-        self._bad = 0 if state.fit.ok else self._bad + 1
+        self._bad = 0 if state.fit.holds(self.config.fit) else self._bad + 1
         t_shape = time.perf_counter()
         if data is not None:
             self._calibrate(state, data)
@@ -256,7 +259,8 @@ class Tracker:
             # the working pixel's centre is the input's s u' + (s - 1) / 2 (Intrinsics.scaled)
             state.fingertips_px = {f: (None if p is None else np.asarray(p, float) * s + (s - 1) / 2)
                                    for f, p in state.fingertips_px.items()}
-        self._previous, self._pose = (None if init else self._pose), state.pose.copy()
+        # the motion of a start (a recovery too) is unknown: the pose before it was wrong
+        self._previous, self._pose = (None if init or recover else self._pose), state.pose.copy()
         timing["total"] = (time.perf_counter() - t_start) * 1e3
         state.timing_ms = timing
         return state
@@ -409,6 +413,12 @@ class Tracker:
             turned = pose.copy()
             turned.rotation = predicted.rotation.copy()
             res = better(res, turned)
+        if cfg.keep_last and self._pose is not None:
+            # the last pose as it stands, unrefined: on a real hand held still the refinements
+            # drift from it (their energy's minimum lies a little off the hand, and a few
+            # pixels a frame add up: all five tips 20 to 130 px away within a second), while
+            # it fits better by the score that chooses
+            res = better(res, self._pose, 0)
         n = cfg.refine.tracked_search_points
         if n:
             # the paper stages fold a finger they cannot see well (on a tilted palm, or a bent
@@ -443,7 +453,7 @@ class Tracker:
             if self._bad >= cfg.thaw_after:
                 est.reset()
             return
-        if not state.fit.ok:
+        if not state.fit.holds(self.config.fit):
             return
         flex = np.degrees(self.refiner.chains.free_of(state.pose.angles)[:, [0, 2]]).mean(1)
         straight = int((flex < cfg.straight_deg).sum())
